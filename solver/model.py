@@ -1,0 +1,97 @@
+"""The one interface between a discretised clamped rod and the path follower.
+
+Both the 3D finite-element rod (solver/hyperelastic.py) and the Kirchhoff rod
+(kirchhoff/rod.py) are a ``ClampedModel``: a vector of dofs x, a stored energy E(x)
+with its gradient and Hessian, and a set of clamped dofs whose values the two
+mandrels prescribe as functions of the loading state (n, z) of conventions.md.
+The path follower (solver/path.py) only ever talks to this interface.
+
+Units: x in mm (and rad for rotational dofs), E in N·mm, gradient in N (N·mm for
+rotational dofs), Hessian in N/mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True)
+class Loads:
+    """Axial loads of conventions.md, from the consistent reactions at the clamps.
+
+    torque, tension: what the top mandrel exerts on the rod (N·mm about +z, N along +z).
+    torque_bottom, tension_bottom: the same for the bottom mandrel (≈ −torque, −tension).
+    """
+
+    torque: float
+    tension: float
+    torque_bottom: float
+    tension_bottom: float
+
+
+@dataclass(frozen=True)
+class Chirality:
+    """Handedness along the rod, for α, perversions and the classification of snaps.
+
+    alpha        fraction of the arclength whose handedness is the natural one.
+    perversions  arclength positions s/L of the handedness changes, ascending.
+    s_over_L     (m,) stations along the rod at which ``handedness`` is given.
+    handedness   (m,) +1 natural, −1 inverted, 0 undecided (straight or on the axis).
+    """
+
+    alpha: float
+    perversions: tuple[float, ...]
+    s_over_L: np.ndarray
+    handedness: np.ndarray
+
+
+@runtime_checkable
+class ClampedModel(Protocol):
+    """A discretised elastic rod held by two clamps driven by (n, z).
+
+    n_dofs    total number of dofs.
+    clamped   int array of the dofs whose values the clamps prescribe (both ends).
+    """
+
+    n_dofs: int
+    clamped: np.ndarray
+
+    def natural_state(self) -> np.ndarray:
+        """The dof vector of the stress-free natural helix, at (n0, z0). E = 0 there."""
+        ...
+
+    def clamp_values(self, n: float, z: float) -> np.ndarray:
+        """Values of x[clamped] at winding n (turns) and height z (mm): the exact rigid
+        motions of conventions.md (bottom fixed; top turned by 2π(n − n0), lifted z − z0)."""
+        ...
+
+    def energy(self, x: np.ndarray) -> float:
+        """Stored energy, N·mm; ``math.inf`` where x is inadmissible (an inverted element)."""
+        ...
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """dE/dx, shape (n_dofs,)."""
+        ...
+
+    def hessian(self, x: np.ndarray) -> sp.csr_matrix:
+        """d²E/dx², symmetric, shape (n_dofs, n_dofs), with a fixed sparsity pattern."""
+        ...
+
+    def loads(self, x: np.ndarray, gradient: np.ndarray) -> Loads:
+        """Axial torque and tension at both mandrels from the reactions gradient[clamped]."""
+        ...
+
+    def chirality(self, x: np.ndarray) -> Chirality:
+        """Local handedness along the rod in state x (used to classify snaps)."""
+        ...
+
+
+def free_dofs(model: ClampedModel) -> np.ndarray:
+    """The dofs that the clamps leave free, sorted."""
+    mask = np.ones(model.n_dofs, dtype=bool)
+    mask[model.clamped] = False
+    return np.flatnonzero(mask)
