@@ -1,0 +1,5 @@
+import sys
+
+from helixfem.cli import main
+
+sys.exit(main())

@@ -1,0 +1,100 @@
+"""The layout of a case directory (conventions.md) and the checks made before a stage runs."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from helixfem.case import Case, CaseError, load_case
+
+
+@dataclass(frozen=True)
+class CaseDir:
+    """Paths of one case directory."""
+
+    root: Path
+
+    @property
+    def case_file(self) -> Path:
+        return self.root / "case.toml"
+
+    @property
+    def mesh(self) -> Path:
+        return self.root / "mesh"
+
+    @property
+    def results(self) -> Path:
+        return self.root / "results"
+
+    @property
+    def plots(self) -> Path:
+        return self.root / "plots"
+
+    @property
+    def report(self) -> Path:
+        return self.root / "report.html"
+
+    @property
+    def run_json(self) -> Path:
+        return self.root / "run.json"
+
+    @property
+    def history(self) -> Path:
+        return self.results / "history.csv"
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.results / "checkpoint.npz"
+
+
+def open_case(path: str | Path) -> tuple[CaseDir, Case]:
+    """Check that ``path`` is a writable case directory and load its validated case."""
+    root = Path(path)
+    if not root.exists():
+        raise CaseError(f"case directory '{root}' does not exist (create it with a case.toml)")
+    if not root.is_dir():
+        raise CaseError(f"'{root}' is not a directory: a case is a directory holding case.toml")
+    case = load_case(root)
+    if not os.access(root, os.W_OK | os.X_OK):
+        raise CaseError(f"case directory '{root}' is not writable: results could not be saved")
+    return CaseDir(root), case
+
+
+def ensure_dir(path: Path) -> Path:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CaseError(f"cannot create '{path}': {exc.strerror}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise CaseError(f"'{path}' is not writable")
+    return path
+
+
+def prepare_results(cdir: CaseDir, files: list[str], resume: bool, overwrite: bool) -> bool:
+    """Decide what to do with existing results named ``files`` (in results/).
+
+    Returns True when the run continues existing results (resume), False for a fresh
+    run. Existing results are never silently replaced: without ``resume`` or
+    ``overwrite`` an existing result is an error.
+    """
+    if resume and overwrite:
+        raise CaseError("--resume and --overwrite exclude each other: choose one")
+    present = [f for f in files if (cdir.results / f).exists()]
+    if resume:
+        return bool(present)
+    if present and not overwrite:
+        raise CaseError(
+            f"'{cdir.results}' already holds {', '.join(present)}: "
+            "pass --resume to continue that run or --overwrite to replace it"
+        )
+    if present and overwrite:
+        for f in present:
+            p = cdir.results / f
+            if p.is_dir():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+    ensure_dir(cdir.results)
+    return False

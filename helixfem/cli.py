@@ -1,0 +1,148 @@
+"""The ``helixfem`` command: one subcommand per stage, each taking a case directory.
+
+    helixfem mesh CASE         gmsh mesh of the solid rod → CASE/mesh/helix.msh, helix.vtu
+    helixfem solve CASE        3D FE path following → CASE/results/history.csv, solution.pvd
+    helixfem kirchhoff CASE    biphasic model and Kirchhoff rod → results/biphasic.csv, rod.csv
+    helixfem post CASE         plots and report from the files a run left
+    helixfem run [CASE]        all of them in order (no CASE: the paper's rod in a new folder)
+
+Bad input exits with status 2 and one message; an interrupted solve exits 130 after
+saving; a solve that cannot continue (step below the minimum) exits 1, keeping every
+converged step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from helixfem import __version__
+from helixfem.case import CaseError
+
+EXIT_INPUT = 2
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own usage errors are bad input too: exit 2
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_INPUT, f"helixfem: error: {message}\n")
+
+
+def _say(msg: str) -> None:
+    print(msg, flush=True)
+
+
+# ---------------------------------------------------------------------------- stages
+
+
+def cmd_mesh(case_path: str, overwrite: bool = False) -> int:
+    from helixfem.stages import mesh_stage
+
+    mesh_stage(case_path, overwrite=overwrite, say=_say)
+    return 0
+
+
+def cmd_solve(case_path: str, resume: bool, overwrite: bool) -> int:
+    from helixfem.stages import solve_stage
+
+    return solve_stage(case_path, resume=resume, overwrite=overwrite, say=_say)
+
+
+def cmd_kirchhoff(case_path: str, overwrite: bool) -> int:
+    from helixfem.stages import kirchhoff_stage
+
+    kirchhoff_stage(case_path, overwrite=overwrite, say=_say)
+    return 0
+
+
+def cmd_post(case_path: str) -> int:
+    from helixfem.stages import post_stage
+
+    post_stage(case_path, say=_say)
+    return 0
+
+
+def cmd_run(case_path: str | None, resume: bool, overwrite: bool) -> int:
+    from helixfem.stages import new_default_case_dir
+
+    if case_path is None:
+        case_path = str(new_default_case_dir(Path.cwd()))
+        _say(f"default case (the paper's rod) in {case_path}")
+    cmd_mesh(case_path, overwrite=overwrite or resume)
+    code = cmd_solve(case_path, resume=resume, overwrite=overwrite)
+    if code != 0:
+        return code
+    cmd_kirchhoff(case_path, overwrite=True)
+    return cmd_post(case_path)
+
+
+# ---------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="helixfem", description=__doc__.split("\n\n")[0])
+    p.add_argument("--version", action="version", version=f"helixfem {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def case_arg(sp, optional=False):
+        if optional:
+            sp.add_argument("case", nargs="?", default=None,
+                            help="case directory (default: a new folder with the paper's rod)")
+        else:
+            sp.add_argument("case", help="case directory holding case.toml")
+
+    def run_flags(sp):
+        g = sp.add_mutually_exclusive_group()
+        g.add_argument("--resume", action="store_true", help="continue an interrupted run")
+        g.add_argument("--overwrite", action="store_true", help="replace existing results")
+
+    sp = sub.add_parser("mesh", help="mesh the solid rod (gmsh)")
+    case_arg(sp)
+    sp.add_argument("--overwrite", action="store_true",
+                    help="replace a mesh that results were computed on")
+    sp = sub.add_parser("solve", help="3D FE solution along the case's protocol")
+    case_arg(sp)
+    run_flags(sp)
+    sp = sub.add_parser("kirchhoff", help="biphasic and clamped Kirchhoff rod models")
+    case_arg(sp)
+    sp.add_argument("--overwrite", action="store_true", help="replace existing rod results")
+    sp = sub.add_parser("post", help="plots and report from a run's files")
+    case_arg(sp)
+    sp = sub.add_parser("run", help="mesh, solve, kirchhoff and post in order")
+    case_arg(sp, optional=True)
+    run_flags(sp)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    t0 = time.monotonic()
+    try:
+        if args.command == "mesh":
+            code = cmd_mesh(args.case, overwrite=args.overwrite)
+        elif args.command == "solve":
+            code = cmd_solve(args.case, args.resume, args.overwrite)
+        elif args.command == "kirchhoff":
+            code = cmd_kirchhoff(args.case, args.overwrite)
+        elif args.command == "post":
+            code = cmd_post(args.case)
+        else:
+            code = cmd_run(args.case, args.resume, args.overwrite)
+    except CaseError as exc:
+        print(f"helixfem: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("\nhelixfem: interrupted; converged steps are saved (continue with --resume)",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if code == 0:
+        _say(f"helixfem {args.command}: done in {time.monotonic() - t0:.1f} s")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

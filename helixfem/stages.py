@@ -1,0 +1,146 @@
+"""The stages behind the subcommands: each reads a case directory and writes into it.
+
+This is the only module that imports every stage; the stages themselves import only
+the lower ones (case → mesh → solver → postprocess).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from collections.abc import Callable
+from pathlib import Path
+
+from helixfem.case import CaseError
+from helixfem.casedir import CaseDir, ensure_dir, open_case
+
+Say = Callable[[str], None]
+
+
+def _results_exist(cdir: CaseDir) -> bool:
+    return cdir.history.exists() or cdir.checkpoint.exists()
+
+
+# ---------------------------------------------------------------------------- mesh
+
+
+def mesh_stage(case_path, overwrite: bool = False, say: Say = print):
+    """Build the mesh of the case's rod and write mesh/helix.msh and mesh/helix.vtu."""
+    cdir, case = open_case(case_path)
+    from mesh.helix import build_rod_mesh
+    from mesh.io import mesh_matches, write_mesh
+    from mesh.quality import mesh_summary
+
+    if (
+        cdir.mesh.exists()
+        and _results_exist(cdir)
+        and not mesh_matches(cdir.mesh, case.geometry, case.mesh)
+        and not overwrite
+    ):
+        raise CaseError(
+            f"'{cdir.mesh}' does not match case.toml and results were computed on it: "
+            "pass --overwrite to re-mesh (and then solve with --overwrite)"
+        )
+    rod_mesh = build_rod_mesh(case.geometry, case.mesh)
+    ensure_dir(cdir.mesh)
+    write_mesh(rod_mesh, cdir.mesh, case.geometry, case.mesh)
+    summary = mesh_summary(rod_mesh, case.geometry)
+    say(format_mesh_summary(summary, cdir.mesh))
+    return rod_mesh, summary
+
+
+def format_mesh_summary(summary: dict, where: Path) -> str:
+    keys = [
+        ("nodes", "nodes"),
+        ("elements", "elements"),
+        ("dofs", "dofs"),
+        ("min_scaled_jacobian", "min scaled Jacobian"),
+        ("volume_error", "volume error"),
+    ]
+    parts = []
+    for key, label in keys:
+        if key in summary:
+            v = summary[key]
+            parts.append(f"{label} {v:.3g}" if isinstance(v, float) else f"{label} {v}")
+    return f"mesh: {where}/helix.msh, helix.vtu: " + ", ".join(parts)
+
+
+# ---------------------------------------------------------------------------- solve
+
+
+def solve_stage(case_path, resume: bool = False, overwrite: bool = False, say: Say = print) -> int:
+    """Run the 3D FE solver along the case's protocol (solver.run.solve_case)."""
+    cdir, case = open_case(case_path)
+    from solver.run import solve_case
+
+    return solve_case(case, cdir, resume=resume, overwrite=overwrite, say=say)
+
+
+# ---------------------------------------------------------------------------- kirchhoff
+
+
+def kirchhoff_stage(case_path, overwrite: bool = False, say: Say = print) -> list[Path]:
+    """Biphasic model and Kirchhoff clamped rod along the case's protocol, with plots."""
+    cdir, case = open_case(case_path)
+    from kirchhoff.biphasic import write_biphasic_results
+    from postprocess.biphasic_plots import plot_biphasic
+
+    ensure_dir(cdir.results)
+    ensure_dir(cdir.plots)
+    written = list(write_biphasic_results(case, cdir.results))
+    written += plot_biphasic(case, cdir.results, cdir.plots)
+    try:
+        from kirchhoff.rod import write_rod_results
+    except ImportError:
+        write_rod_results = None
+    if write_rod_results is not None:
+        if (cdir.results / "rod.csv").exists() and not overwrite:
+            raise CaseError(
+                f"'{cdir.results / 'rod.csv'}' exists: pass --overwrite to recompute the rod model"
+            )
+        written += write_rod_results(case, cdir.results)
+    for p in written:
+        say(f"kirchhoff: wrote {p}")
+    return written
+
+
+# ---------------------------------------------------------------------------- post
+
+
+def post_stage(case_path, say: Say = print) -> list[Path]:
+    cdir, case = open_case(case_path)
+    from postprocess.report import postprocess_case
+
+    written = postprocess_case(case, cdir)
+    for p in written:
+        say(f"post: wrote {p}")
+    return written
+
+
+# ---------------------------------------------------------------------------- default case
+
+DEFAULT_CASE_TOML = """\
+# The built-in default case: the paper's rod (R0 = 3.9 mm, P0 = 4.7 mm, d = 1.7 mm,
+# n0 = 9.5, E = 5 MPa, nu = 0.5), stretched to z/L = 0.82 and unwound to n = -n0,
+# on a coarse mesh so that it finishes in minutes. Every key not given has its default.
+
+[mesh]
+core_divisions = 1
+ring_divisions = 1
+elements_per_coil = 16
+
+[protocol]
+z_over_L = 0.82
+"""
+
+
+def new_default_case_dir(parent: Path) -> Path:
+    """A new folder helixfem-YYYYmmdd-HHMMSS[-k] under ``parent`` with the default case."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    root = parent / f"helixfem-{stamp}"
+    k = 1
+    while root.exists():
+        k += 1
+        root = parent / f"helixfem-{stamp}-{k}"
+    ensure_dir(root)
+    (root / "case.toml").write_text(DEFAULT_CASE_TOML, encoding="utf-8")
+    return root

@@ -1,0 +1,33 @@
+"""Reading the CSV results of a case into columns of floats (empty cells → NaN)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+
+def read_table(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a CSV file: numeric columns as float arrays (NaN for empty cells),
+    the others (``state``, ``event``) as arrays of strings. A torn last line is dropped."""
+    text = Path(path).read_text(encoding="utf-8")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    rows = list(csv.reader(text.splitlines()))
+    if not rows:
+        return {}
+    header, body = rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
+    out: dict[str, np.ndarray] = {}
+    for j, name in enumerate(header):
+        col = [r[j] for r in body]
+        try:
+            out[name] = np.array([float(v) if v != "" else np.nan for v in col], dtype=float)
+        except ValueError:
+            out[name] = np.array(col, dtype=object)
+    return out
+
+
+def read_optional(path: str | Path) -> dict[str, np.ndarray] | None:
+    path = Path(path)
+    return read_table(path) if path.exists() else None

@@ -1,0 +1,159 @@
+"""Files a run leaves behind, written so that a kill at any moment leaves valid files.
+
+- history.csv: one row per converged stable state, appended, flushed and fsynced row by
+  row. Floats are written with 17 significant digits, so a resumed run's history can be
+  compared with an uninterrupted one to round-off.
+- checkpoint.npz: the state needed to continue, replaced atomically (write a temporary
+  file in the same folder, fsync, rename, fsync the folder). Plain arrays only
+  (``allow_pickle=False`` on load): a checkpoint is data, never code.
+- solution.pvd: the ParaView collection of the VTU frames, rewritten atomically after
+  each frame, so it only ever names frames that exist.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+HISTORY_COLUMNS = (
+    "step", "stage", "n", "z", "z_over_L",
+    "torque", "tension", "torque_bottom", "tension_bottom",
+    "torque_traction", "tension_traction",
+    "energy", "alpha", "perversion", "perversions",
+    "iterations", "min_eigenvalue", "event",
+)  # fmt: skip
+
+
+# ---------------------------------------------------------------------------- atomic files
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # some filesystems do not let a folder be opened; the rename still holds
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Replace ``path`` by ``data`` so that readers see the old or the new file, never a mix."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+# ---------------------------------------------------------------------------- history.csv
+
+
+def format_value(value) -> str:
+    """CSV text of one cell: '' for None/NaN, 17 significant digits for floats."""
+    if value is None:
+        return ""
+    if isinstance(value, bool | np.bool_):
+        return "1" if value else "0"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        return "" if math.isnan(value) else repr(float(value))
+    return str(value)
+
+
+class HistoryFile:
+    """Append-only CSV of converged states with a fixed header; each row hits the disk."""
+
+    def __init__(self, path: str | Path, columns=HISTORY_COLUMNS, append: bool = False):
+        self.path = Path(path)
+        self.columns = tuple(columns)
+        if append and self.path.exists():
+            header = self.path.read_text(encoding="utf-8").split("\n", 1)[0]
+            if tuple(header.split(",")) != self.columns:
+                raise ValueError(f"{self.path}: header {header!r} differs from {self.columns}")
+        else:
+            atomic_write_text(self.path, ",".join(self.columns) + "\n")
+
+    def append(self, row: dict) -> None:
+        line = ",".join(format_value(row.get(c)) for c in self.columns) + "\n"
+        with open(self.path, "a", encoding="utf-8") as fh:
+            fh.write(line)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def read_history(path: str | Path) -> list[dict]:
+    """Rows of a history CSV as dicts of strings; a torn last line (no newline) is dropped."""
+    text = Path(path).read_text(encoding="utf-8")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    return list(csv.DictReader(io.StringIO(text)))
+
+
+def truncate_history(path: str | Path, n_rows: int) -> None:
+    """Keep the header and the first ``n_rows`` complete rows (resume after a kill)."""
+    path = Path(path)
+    lines = path.read_text(encoding="utf-8").split("\n")
+    keep = lines[: 1 + n_rows]
+    atomic_write_text(path, "\n".join(keep) + "\n")
+
+
+# ---------------------------------------------------------------------------- checkpoint
+
+
+def write_checkpoint(path: str | Path, arrays: dict) -> None:
+    """Atomically replace the checkpoint with ``arrays`` (names → numbers or arrays)."""
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """The arrays of a checkpoint; 0-d arrays come back as Python scalars."""
+    with np.load(path, allow_pickle=False) as data:
+        out = {}
+        for key in data.files:
+            value = data[key]
+            out[key] = value.item() if value.ndim == 0 else value.copy()
+    return out
+
+
+# ---------------------------------------------------------------------------- ParaView PVD
+
+
+def write_pvd(path: str | Path, frames: list[tuple[float, str]]) -> None:
+    """ParaView collection: ``frames`` = [(time, file name relative to the pvd), ...]."""
+    rows = "\n".join(
+        f'    <DataSet timestep="{t!r}" group="" part="0" file={quoteattr(f)}/>' for t, f in frames
+    )
+    text = (
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+        "  <Collection>\n"
+        f"{rows}\n"
+        "  </Collection>\n"
+        "</VTKFile>\n"
+    )
+    atomic_write_text(path, text)
+
+
+def read_pvd(path: str | Path) -> list[tuple[float, str]]:
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()
+    return [(float(d.get("timestep")), d.get("file")) for d in root.iter("DataSet")]
