@@ -1,0 +1,78 @@
+"""Run files: history rows survive exactly, checkpoints are data only, PVD names real frames."""
+
+import numpy as np
+import pytest
+
+from solver.output import (
+    HISTORY_COLUMNS,
+    HistoryFile,
+    atomic_write_text,
+    format_value,
+    read_checkpoint,
+    read_history,
+    read_pvd,
+    truncate_history,
+    write_checkpoint,
+    write_pvd,
+)
+
+
+def test_history_round_trip_is_exact(tmp_path):
+    path = tmp_path / "history.csv"
+    h = HistoryFile(path)
+    values = [1 / 3, -2.718281828459045e-7, 123456.789]
+    for i, v in enumerate(values):
+        h.append({"step": i, "n": v, "torque": v * 2, "event": "injection" if i == 1 else None})
+    rows = read_history(path)
+    assert [float(r["n"]) for r in rows] == values  # 17 digits: bit-exact floats
+    assert rows[1]["event"] == "injection" and rows[0]["event"] == ""
+    assert list(rows[0]) == list(HISTORY_COLUMNS)
+
+
+def test_torn_last_line_is_dropped_and_truncate(tmp_path):
+    path = tmp_path / "history.csv"
+    h = HistoryFile(path)
+    for i in range(3):
+        h.append({"step": i})
+    with open(path, "a") as fh:
+        fh.write("3,0,0.12")  # a write cut by a kill
+    assert [r["step"] for r in read_history(path)] == ["0", "1", "2"]
+    truncate_history(path, 2)
+    assert [r["step"] for r in read_history(path)] == ["0", "1"]
+    h2 = HistoryFile(path, append=True)
+    h2.append({"step": 2})
+    assert len(read_history(path)) == 3
+
+
+def test_append_refuses_other_header(tmp_path):
+    path = tmp_path / "history.csv"
+    atomic_write_text(path, "a,b\n")
+    with pytest.raises(ValueError, match="header"):
+        HistoryFile(path, append=True)
+
+
+def test_checkpoint_round_trip_no_pickle(tmp_path):
+    path = tmp_path / "checkpoint.npz"
+    x = np.linspace(0, 1, 7)
+    write_checkpoint(path, {"x": x, "n": 9.25, "step": 12, "event": "snap"})
+    ck = read_checkpoint(path)
+    assert np.array_equal(ck["x"], x) and ck["n"] == 9.25 and ck["step"] == 12
+    assert ck["event"] == "snap"
+    write_checkpoint(path, {"x": x + 1})
+    assert np.array_equal(read_checkpoint(path)["x"], x + 1)
+    assert not list(tmp_path.glob(".*tmp*"))  # no temporary left behind
+    np.save(tmp_path / "obj.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    with pytest.raises(ValueError):
+        np.load(tmp_path / "obj.npy", allow_pickle=False)
+
+
+def test_pvd_round_trip(tmp_path):
+    frames = [(0.0, "solution_00000.vtu"), (1.0, "solution_00001.vtu")]
+    write_pvd(tmp_path / "solution.pvd", frames)
+    assert read_pvd(tmp_path / "solution.pvd") == frames
+
+
+def test_format_value():
+    assert format_value(None) == "" and format_value(float("nan")) == ""
+    assert format_value(True) == "1" and format_value(np.int64(3)) == "3"
+    assert float(format_value(np.float64(0.1))) == 0.1
