@@ -5,6 +5,7 @@
     helixfem kirchhoff CASE    biphasic model and Kirchhoff rod → results/biphasic.csv, rod.csv
     helixfem post CASE         plots and report from the files a run left
     helixfem run [CASE]        all of them in order (no CASE: the paper's rod in a new folder)
+    helixfem sweep SWEEP       many variants of a base case, through dask.distributed
 
 Bad input exits with status 2 and one message; an interrupted solve exits 130 after
 saving; a solve that cannot continue (step below the minimum) exits 1, keeping every
@@ -80,6 +81,12 @@ def cmd_run(case_path: str | None, resume: bool, overwrite: bool) -> int:
     return cmd_post(case_path)
 
 
+def cmd_sweep(sweep_file: str, scheduler: str | None, workers: int) -> int:
+    from helixfem.sweep import run_sweep
+
+    return run_sweep(sweep_file, scheduler=scheduler, workers=workers, say=_say)
+
+
 # ---------------------------------------------------------------------------- parser
 
 
@@ -115,6 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("run", help="mesh, solve, kirchhoff and post in order")
     case_arg(sp, optional=True)
     run_flags(sp)
+    sp = sub.add_parser("sweep", help="run the variants of a sweep file on a dask cluster")
+    sp.add_argument("sweep", help="sweep TOML file (a base case and the keys to vary)")
+    sp.add_argument("--scheduler", default=None,
+                    help="address of an existing dask scheduler (default: a LocalCluster)")
+    sp.add_argument("--workers", type=int, default=2,
+                    help="workers of the LocalCluster (ignored with --scheduler)")
     return p
 
 
@@ -130,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
             code = cmd_kirchhoff(args.case, args.overwrite)
         elif args.command == "post":
             code = cmd_post(args.case)
+        elif args.command == "sweep":
+            code = cmd_sweep(args.sweep, args.scheduler, args.workers)
         else:
             code = cmd_run(args.case, args.resume, args.overwrite)
     except CaseError as exc:
