@@ -1,0 +1,207 @@
+"""What a dask worker does for one variant: run its stages in its case directory.
+
+``run_variant(task) -> dict`` is the only function submitted to the cluster. It takes and
+returns small plain dicts (no arrays), never raises for a failing variant (the error comes
+back as text, so one variant cannot take the others down), writes the stages' messages to
+CASE/sweep.log and, after every stage that finishes, the marker CASE/sweep.json:
+
+    {"case_hash": "...", "stages": ["kirchhoff", ...], "summary": {...}, "seconds": {...}}
+
+A variant is finished when its marker holds the hash of its current case and every stage
+the sweep asks for; ``marker_status`` tells the client which variants to skip.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import time
+import traceback
+from pathlib import Path
+
+from helixfem.case import case_to_dict
+
+__all__ = [
+    "MARKER",
+    "case_toml_text",
+    "marker_status",
+    "read_marker",
+    "run_variant",
+    "write_case_toml",
+]
+
+MARKER = "sweep.json"
+LOG = "sweep.log"
+
+
+# ---------------------------------------------------------------------------- case.toml
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"cannot write {v!r} to TOML")
+        return repr(v)  # shortest repr that reads back to the same float
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a TOML basic string
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML form for {type(v).__name__}")
+
+
+def case_toml_text(case, header: str = "") -> str:
+    """The full case as TOML, every key of every table written, so that the file alone
+    reproduces the variant whatever the defaults become."""
+    lines = [f"# {h}" if h else "#" for h in header.splitlines()]
+    for table, keys in case_to_dict(case).items():
+        lines += ["", f"[{table}]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in keys.items()]
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def write_case_toml(case_dir: Path, case, header: str) -> None:
+    from solver.output import atomic_write_text
+
+    case_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(case_dir / "case.toml", case_toml_text(case, header))
+
+
+# ---------------------------------------------------------------------------- marker
+
+
+def read_marker(case_dir: Path) -> dict | None:
+    try:
+        data = json.loads((Path(case_dir) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def marker_status(case_dir: Path, case_hash: str, stages) -> tuple[str, dict | None]:
+    """'finished' (marker with this hash and all ``stages``), 'partial' (this hash, some
+    stages missing), 'changed' (a marker or case.toml of another case), or 'new'."""
+    case_dir = Path(case_dir)
+    marker = read_marker(case_dir)
+    if marker is not None:
+        if marker.get("case_hash") != case_hash:
+            return "changed", marker
+        done = set(marker.get("stages", []))
+        return ("finished" if set(stages) <= done else "partial"), marker
+    if (case_dir / "case.toml").exists():
+        from helixfem.case import CaseError, load_case
+        from helixfem.case import case_hash as _hash
+
+        try:
+            same = _hash(load_case(case_dir)) == case_hash
+        except CaseError:
+            same = False
+        return ("partial" if same else "changed"), None
+    return "new", None
+
+
+def _write_marker(case_dir: Path, data: dict) -> None:
+    from solver.output import atomic_write_text
+
+    atomic_write_text(case_dir / MARKER, json.dumps(data, indent=1, sort_keys=True) + "\n")
+
+
+# ---------------------------------------------------------------------------- the task
+
+# What a variant directory holds besides case.toml and the log: removed before a variant
+# whose case changed is re-run, so that no file of the old case is summarised as the new.
+_OLD_OUTPUTS = ("results", "mesh", "plots", "report.html", "run.json", MARKER)
+
+
+def _clear_old_results(case_dir: Path, say) -> None:
+    import shutil
+
+    for name in _OLD_OUTPUTS:
+        p = case_dir / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+        else:
+            continue
+        say(f"removed {p} (computed for another case)")
+
+
+def _scalar_summary(d: dict) -> dict:
+    return {f"mesh_{k}": v for k, v in d.items()
+            if isinstance(v, int | float | str) and not isinstance(v, bool)}
+
+
+def run_variant(task: dict) -> dict:
+    """Run ``task['stages']`` in ``task['case_dir']`` (a case directory with its case.toml).
+
+    task: name, case_dir, case_hash, stages (to run now), requested (all stages the sweep
+    wants), done (stages already done for this hash), fresh (True: replace old results),
+    trajectory (dict or None). Returns name, ok, error, stages (done), seconds, summary.
+    """
+    from helixfem import stages as st
+    from helixfem.case import load_case
+    from helixfem.sweep_summary import summarise_case
+
+    name = task["name"]
+    case_dir = Path(task["case_dir"])
+    fresh = bool(task.get("fresh", False))
+    done = list(task.get("done", []))
+    seconds: dict = dict(task.get("seconds", {}))
+    extra: dict = dict(task.get("extra", {}))
+    log_path = case_dir / LOG
+    t_start = time.monotonic()
+
+    def say(msg: str) -> None:
+        with open(log_path, "a", encoding="utf-8") as fh:
+            fh.write(msg + "\n")
+
+    def marker(summary: dict) -> dict:
+        return {"case_hash": task["case_hash"], "name": name, "stages": done,
+                "seconds": seconds, "summary": summary,
+                "updated": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
+
+    result = {"name": name, "ok": True, "error": "", "stages": done, "seconds": seconds,
+              "summary": {}, "ran": list(task["stages"])}
+    say(f"--- {_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}: "
+        f"variant {name}, stages {', '.join(task['stages'])}{' (fresh)' if fresh else ''}")
+    try:
+        if fresh:
+            _clear_old_results(case_dir, say)
+        for stage in task["stages"]:
+            t0 = time.monotonic()
+            if stage == "mesh":
+                _, mesh_summary = st.mesh_stage(case_dir, overwrite=True, say=say)
+                extra.update(_scalar_summary(mesh_summary))
+            elif stage == "solve":
+                code = st.solve_stage(case_dir, resume=not fresh, overwrite=fresh, say=say)
+                if code != 0:
+                    raise RuntimeError(f"solve stopped with exit code {code} "
+                                       "(converged steps kept; see sweep.log)")
+            elif stage == "kirchhoff":
+                st.kirchhoff_stage(case_dir, overwrite=True, say=say)
+            elif stage == "post":
+                st.post_stage(case_dir, say=say)
+            else:
+                raise ValueError(f"unknown stage {stage!r}")
+            seconds[stage] = round(time.monotonic() - t0, 3)
+            if stage not in done:
+                done.append(stage)
+            fresh = False  # the stages after the first continue what it wrote
+            _write_marker(case_dir, marker(extra))
+        case = load_case(case_dir)
+        summary = {**extra, **summarise_case(case, case_dir / "results", task.get("trajectory"))}
+        result["summary"] = summary
+        _write_marker(case_dir, marker(summary))
+        say(f"variant {name}: done in {time.monotonic() - t_start:.1f} s")
+    except Exception as exc:  # one variant's failure is reported, never fatal to the sweep
+        msg = str(exc).strip().splitlines()
+        result.update(ok=False, error=f"{type(exc).__name__}: {msg[0] if msg else ''}")
+        say(traceback.format_exc())
+    result["stages"] = done
+    result["seconds"] = seconds
+    return result

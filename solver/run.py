@@ -1,0 +1,237 @@
+"""``helixfem solve``: the FE rod followed along the case's protocol, written as it goes.
+
+Each converged stable state is, in this order: appended to results/history.csv (fsynced),
+written as a VTU frame listed in results/solution.pvd, and saved as the checkpoint
+(atomic replace). The checkpoint records how many history rows and frames belong to it,
+so a run killed between two of those writes resumes from the checkpoint and first trims
+the history and the frame list back to it: the resumed history equals the
+uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from helixfem.case import Case, CaseError
+from solver.model import Loads
+from solver.output import (
+    HistoryFile,
+    read_checkpoint,
+    read_history,
+    read_pvd,
+    truncate_history,
+    write_checkpoint,
+)
+from solver.path import (
+    PathError,
+    StepRecord,
+    controls_from_case,
+    follow_path,
+    waypoints_from_case,
+)
+
+RESULT_FILES = ["history.csv", "checkpoint.npz", "solution.pvd"]
+_RECORD_SCALARS = ("step", "stage", "n", "z", "energy", "iterations", "min_eigenvalue",
+                   "arc", "step_size", "next_step", "residual", "cuts")
+
+
+@dataclass
+class SolveReport:
+    """What a solve did, for run.json and the closing message."""
+
+    steps: int = 0
+    iterations: int = 0
+    events: list = field(default_factory=list)
+    completed: bool = False
+    stopped: str = ""
+    wall_time: float = 0.0
+    resumed_from: int | None = None
+
+
+# ---------------------------------------------------------------------------- rows
+
+
+def history_row(record: StepRecord, chirality=None) -> dict:
+    """One history.csv row (columns of conventions.md) from a record."""
+    loads: Loads = record.loads
+    row = {
+        "step": record.step,
+        "stage": record.stage,
+        "n": record.n,
+        "z": record.z,
+        "torque": loads.torque,
+        "tension": loads.tension,
+        "torque_bottom": loads.torque_bottom,
+        "tension_bottom": loads.tension_bottom,
+        "energy": record.energy,
+        "iterations": record.iterations,
+        "min_eigenvalue": record.min_eigenvalue,
+        "event": record.event,
+    }
+    if chirality is not None:
+        row["alpha"] = chirality.alpha
+        row["perversions"] = len(chirality.perversions)
+        # conventions.md: the position of *the* perversion; with several, the first
+        row["perversion"] = chirality.perversions[0] if chirality.perversions else None
+    return row
+
+
+def record_to_arrays(record: StepRecord, history_rows: int, frames: int) -> dict:
+    """A record as plain arrays for the checkpoint (no pickle)."""
+    out = {k: getattr(record, k) for k in _RECORD_SCALARS}
+    out["x"] = record.x
+    out["event"] = record.event
+    out["event_info"] = json.dumps(record.event_info or {}, default=float)
+    for k in ("torque", "tension", "torque_bottom", "tension_bottom"):
+        out["loads_" + k] = getattr(record.loads, k)
+    out["history_rows"] = history_rows
+    out["frames"] = frames
+    return out
+
+
+def record_from_arrays(ck: dict) -> StepRecord:
+    loads = Loads(*(float(ck["loads_" + k]) for k in
+                    ("torque", "tension", "torque_bottom", "tension_bottom")))
+    info = json.loads(ck["event_info"]) or None
+    kwargs = {k: ck[k] for k in _RECORD_SCALARS}
+    return StepRecord(x=np.asarray(ck["x"], dtype=float), loads=loads, event=str(ck["event"]),
+                      event_info=info, **kwargs)
+
+
+# ---------------------------------------------------------------------------- solve
+
+
+def load_or_build_mesh(case: Case, cdir, say: Callable[[str], None]):
+    """The case's mesh from mesh/ (built and written there when absent)."""
+    from mesh.helix import build_rod_mesh
+    from mesh.io import mesh_matches, read_rod_mesh, write_mesh
+
+    if (cdir.mesh / "helix.vtu").exists() or (cdir.mesh / "helix.msh").exists():
+        if not mesh_matches(cdir.mesh, case.geometry, case.mesh):
+            raise CaseError(
+                f"'{cdir.mesh}' was not built from this case.toml ([geometry] or [mesh] "
+                "differ): run `helixfem mesh CASE --overwrite` first"
+            )
+        return read_rod_mesh(cdir.mesh)
+    say(f"solve: no mesh in {cdir.mesh}, meshing")
+    rod_mesh = build_rod_mesh(case.geometry, case.mesh)
+    cdir.mesh.mkdir(parents=True, exist_ok=True)
+    write_mesh(rod_mesh, cdir.mesh, case.geometry, case.mesh)
+    return rod_mesh
+
+
+def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
+               say: Callable[[str], None] = print, progress_stream=None) -> int:
+    """Run the FE path following of ``case`` in the case directory ``cdir``.
+
+    Returns 0 when the protocol is completed, 1 when the follower had to stop (the
+    message names the state); the converged steps are on disk in both cases.
+    """
+    from helixfem.casedir import prepare_results
+    from helixfem.progress import ProgressBar
+    from solver.frames import FrameWriter
+    from solver.hyperelastic import FERod
+
+    resuming = prepare_results(cdir, RESULT_FILES, resume, overwrite)
+    rod_mesh = load_or_build_mesh(case, cdir, say)
+    model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order)
+    waypoints = waypoints_from_case(case)
+    controls = controls_from_case(case)
+    report = SolveReport()
+
+    start = None
+    frames = FrameWriter(cdir.results, rod_mesh, model)
+    if resuming:
+        if not cdir.checkpoint.exists():
+            raise CaseError(f"'{cdir.results}' has no checkpoint.npz to resume from: "
+                            "run with --overwrite to start again")
+        ck = read_checkpoint(cdir.checkpoint)
+        if ck["x"].shape != (model.n_dofs,):
+            raise CaseError(f"'{cdir.checkpoint}' does not match the mesh ({ck['x'].shape[0]} "
+                            f"dofs, mesh has {model.n_dofs}): run with --overwrite")
+        start = record_from_arrays(ck)
+        truncate_history(cdir.history, int(ck["history_rows"]))
+        frames.resume(read_pvd(cdir.results / "solution.pvd")[: int(ck["frames"])]
+                      if (cdir.results / "solution.pvd").exists() else [])
+        report.resumed_from = start.step
+        say(f"solve: resuming after step {start.step} at n = {start.n:.6g}, z = {start.z:.6g}")
+    history = HistoryFile(cdir.history, append=resuming)
+    rows = len(read_history(cdir.history)) if resuming else 0
+
+    total = sum(np.hypot((b[0] - a[0]) / abs(case.geometry.coils),
+                         (b[1] - a[1]) / case.geometry.length)
+                for a, b in zip(waypoints[:-1], waypoints[1:], strict=True))
+    done_before = [0.0]
+    seg_len = [float(np.hypot((b[0] - a[0]) / abs(case.geometry.coils),
+                              (b[1] - a[1]) / case.geometry.length))
+               for a, b in zip(waypoints[:-1], waypoints[1:], strict=True)]
+    for s in seg_len[:-1]:
+        done_before.append(done_before[-1] + s)
+    bar = ProgressBar("solve", stream=progress_stream)
+
+    def on_step(record: StepRecord) -> None:
+        nonlocal rows
+        chir = model.chirality(record.x)
+        row = history_row(record, chir)
+        history.append(row)
+        rows += 1
+        every = case.output.vtu_every
+        if every and (record.step % every == 0 or record.event):
+            frames.write(record, chir)
+        if record.step % case.output.checkpoint_every == 0 or record.event:
+            write_checkpoint(cdir.checkpoint, record_to_arrays(record, rows, frames.count))
+        report.steps += 1
+        report.iterations += record.iterations
+        if record.event:
+            info = {"step": record.step, "event": record.event, "n": record.n, "z": record.z}
+            info.update(record.event_info or {})
+            report.events.append(info)
+            say(f"\nsolve: {record.event} at n = {record.n:.4f} (step {record.step})")
+
+    def progress(record: StepRecord) -> None:
+        stage = min(record.stage, len(seg_len) - 1)
+        frac = (done_before[stage] + record.arc) / total if total > 0 else 1.0
+        bar.update(frac, step=record.step, n=record.n, z=record.z,
+                   M=record.loads.torque, T=record.loads.tension)
+
+    t0 = time.monotonic()
+    try:
+        result = follow_path(model, waypoints, controls, on_step=on_step, start=start,
+                             linear_solver=case.solver.linear_solver,
+                             stability=case.solver.stability, progress=progress,
+                             keep_states=False)
+        report.completed = result.completed
+    except KeyboardInterrupt:
+        bar.close()
+        report.stopped = "interrupted"
+        report.wall_time = time.monotonic() - t0
+        _write_solve_json(cdir, report)
+        raise
+    except PathError as exc:
+        bar.close()
+        report.stopped = str(exc)
+        report.wall_time = time.monotonic() - t0
+        _write_solve_json(cdir, report)
+        say(f"solve: stopped: {exc}; {report.steps} converged steps kept in {cdir.history}")
+        return 1
+    report.wall_time = time.monotonic() - t0
+    bar.close()
+    _write_solve_json(cdir, report)
+    say(f"solve: {report.steps} steps, {report.iterations} Newton iterations, "
+        f"{len(report.events)} snaps, {report.wall_time:.1f} s")
+    return 0
+
+
+def _write_solve_json(cdir, report: SolveReport) -> Path:
+    """results/solve.json: this solve's statistics and events (run.json gathers them)."""
+    from solver.output import atomic_write_text
+
+    path = cdir.results / "solve.json"
+    atomic_write_text(path, json.dumps(report.__dict__, indent=1, default=float) + "\n")
+    return path
