@@ -53,8 +53,9 @@ def format_mesh_summary(summary: dict, where: Path) -> str:
         ("nodes", "nodes"),
         ("elements", "elements"),
         ("dofs", "dofs"),
-        ("min_scaled_jacobian", "min scaled Jacobian"),
-        ("volume_error", "volume error"),
+        ("min_scaled_jacobian_gauss", "min scaled Jacobian (Gauss points)"),
+        ("min_scaled_jacobian_nodes", "min scaled Jacobian (nodes)"),
+        ("volume_relative_error", "volume error"),
     ]
     parts = []
     for key, label in keys:

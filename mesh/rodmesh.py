@@ -23,6 +23,10 @@ class RodMesh:
                helix (for the straight cylinder: along x and y).
     groups     node-index arrays: 'bottom' (s = 0), 'top' (s = L), 'lateral'
                (|(u, v)| = d/2), and 'volume' (all nodes).
+
+    Meshes from ``mesh.helix.build_rod_mesh`` number their nodes as scikit-fem numbers
+    the dofs of the same mesh (vertices first), so ``mesh.helix.to_skfem(m).doflocs.T``
+    equals ``points`` and ``Dofs(...).element_dofs.T`` equals ``cells``.
     """
 
     points: np.ndarray

@@ -23,7 +23,7 @@ class FrameWriter:
     def __init__(self, results: Path, rod_mesh, model, stem: str = "solution"):
         import pyvista as pv
 
-        from mesh.io import vtk_cells
+        from mesh.io import skfem_to_vtk_order
         from mesh.rodgeometry import node_handedness
 
         self.results = Path(results)
@@ -31,8 +31,10 @@ class FrameWriter:
         self.model = model
         self.rod_mesh = rod_mesh
         self._node_handedness = node_handedness
-        cell_type, cells = vtk_cells(rod_mesh)
-        self.grid = pv.UnstructuredGrid({cell_type: np.asarray(cells)},
+        cell_type = pv.CellType.TRIQUADRATIC_HEXAHEDRON if rod_mesh.order == 2 \
+            else pv.CellType.HEXAHEDRON
+        cells = np.asarray(rod_mesh.cells)[:, skfem_to_vtk_order(rod_mesh.order)]
+        self.grid = pv.UnstructuredGrid({cell_type: cells},
                                         np.asarray(rod_mesh.points, dtype=float))
         self.grid.point_data["arclength"] = np.asarray(rod_mesh.arclength, dtype=float)
         self.frames: list[tuple[float, str]] = []
@@ -49,12 +51,12 @@ class FrameWriter:
     def write(self, record, chirality) -> Path:
         x = np.asarray(record.x, dtype=float)
         grid = self.grid.copy(deep=False)
-        grid.point_data["displacement"] = x.reshape(-1, 3)
         grid.point_data["handedness"] = self._node_handedness(self.rod_mesh, chirality)
-        for name, values in self.model.fields(x).items():
-            values = np.asarray(values)
-            target = grid.cell_data if values.shape[0] == grid.n_cells else grid.point_data
-            target[name] = values
+        fields = self.model.fields(x)
+        for name, values in fields["point"].items():
+            grid.point_data[name] = np.asarray(values)
+        for name, values in fields["cell"].items():
+            grid.cell_data[name] = np.asarray(values)
         for name, value in (("step", record.step), ("n", record.n), ("z", record.z),
                             ("torque", record.loads.torque), ("tension", record.loads.tension),
                             ("energy", record.energy), ("alpha", chirality.alpha)):

@@ -18,6 +18,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import scipy.sparse as sp
 
+# Chirality is computed by mesh/rodgeometry.py (the lowest stage that needs it) and
+# re-exported here as part of the model interface.
+from mesh.rodgeometry import Chirality
+
 
 @dataclass(frozen=True)
 class Loads:
@@ -31,22 +35,6 @@ class Loads:
     tension: float
     torque_bottom: float
     tension_bottom: float
-
-
-@dataclass(frozen=True)
-class Chirality:
-    """Handedness along the rod, for α, perversions and the classification of snaps.
-
-    alpha        fraction of the arclength whose handedness is the natural one.
-    perversions  arclength positions s/L of the handedness changes, ascending.
-    s_over_L     (m,) stations along the rod at which ``handedness`` is given.
-    handedness   (m,) +1 natural, −1 inverted, 0 undecided (straight or on the axis).
-    """
-
-    alpha: float
-    perversions: tuple[float, ...]
-    s_over_L: np.ndarray
-    handedness: np.ndarray
 
 
 @runtime_checkable

@@ -1,0 +1,42 @@
+"""A gmsh model for the duration of a ``with`` block, leaving gmsh as it was found.
+
+gmsh is a process-wide singleton. The mesher and the .msh reader/writer each work in a
+model of their own, remove it afterwards, and finalize gmsh only if they started it,
+so that a caller who has gmsh open (a script, a GUI) keeps its state.
+"""
+
+from __future__ import annotations
+
+import itertools
+from contextlib import contextmanager
+
+import gmsh
+
+_counter = itertools.count()
+
+
+@contextmanager
+def gmsh_model(prefix: str = "helixfem"):
+    """Yield the name of a fresh, current gmsh model; quiet terminal output."""
+    started = not gmsh.isInitialized()
+    if started:
+        # not interruptible: no SIGINT handler, so it also works outside the main thread
+        gmsh.initialize(["-noenv"], readConfigFiles=False, interruptible=False)
+    previous = gmsh.model.getCurrent() if not started else None
+    terminal = gmsh.option.getNumber("General.Terminal")
+    gmsh.option.setNumber("General.Terminal", 0)
+    name = f"{prefix}-{next(_counter)}"
+    gmsh.model.add(name)
+    try:
+        yield name
+    finally:
+        gmsh.model.setCurrent(name)
+        gmsh.model.remove()
+        gmsh.option.setNumber("General.Terminal", terminal)
+        if started:
+            gmsh.finalize()
+        elif previous:
+            try:
+                gmsh.model.setCurrent(previous)
+            except Exception:  # the previous model was empty/unnamed: nothing to restore
+                pass
