@@ -35,11 +35,12 @@ def pardiso_available() -> bool:
 
 
 def resolve_method(method: str) -> str:
-    """'auto' → pardiso when pypardiso imports, else SciPy's SuperLU."""
+    """'auto' → SciPy's SuperLU, which installs everywhere and was faster here (see
+    benchmarks/newton.py); 'pardiso' needs the optional pypardiso."""
     if method not in METHODS:
         raise ValueError(f"linear solver '{method}': allowed {', '.join(METHODS)}")
     if method == "auto":
-        return "pardiso" if pardiso_available() else "superlu"
+        return "superlu"
     return method
 
 
@@ -48,8 +49,13 @@ def factorize(matrix: sp.spmatrix, method: str = "auto") -> Factor:
     method = resolve_method(method)
     a = sp.csr_matrix(matrix)
     if method == "pardiso":
+        import os
+
         import pypardiso
 
+        # PyPardisoSolver() searches sys.prefix recursively for libmkl_rt unless told
+        # where it is (measured: 6 s per solver); the module-level solver found it once.
+        os.environ.setdefault("PYPARDISO_MKL_RT", pypardiso.ps.libmkl._name)
         solver = pypardiso.PyPardisoSolver()
         solver.set_matrix_type(11)  # real nonsymmetric: safe for indefinite tangents too
         solver.factorize(a)
