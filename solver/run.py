@@ -57,14 +57,15 @@ class SolveReport:
 # ---------------------------------------------------------------------------- rows
 
 
-def history_row(record: StepRecord, chirality=None) -> dict:
-    """One history.csv row (columns of conventions.md) from a record."""
+def history_row(record: StepRecord, length: float, chirality=None) -> dict:
+    """One history.csv row (columns of conventions.md) from a record; ``length`` = L, mm."""
     loads: Loads = record.loads
     row = {
         "step": record.step,
         "stage": record.stage,
         "n": record.n,
         "z": record.z,
+        "z_over_L": record.z / length,
         "torque": loads.torque,
         "tension": loads.tension,
         "torque_bottom": loads.torque_bottom,
@@ -178,7 +179,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     def on_step(record: StepRecord) -> None:
         nonlocal rows
         chir = model.chirality(record.x)
-        row = history_row(record, chir)
+        row = history_row(record, case.geometry.length, chir)
         history.append(row)
         rows += 1
         every = case.output.vtu_every

@@ -1,0 +1,116 @@
+"""Interrupted runs: SIGKILL at random moments, resume, and get the uninterrupted history.
+
+A small helix on a linear (hex8) mesh is stretched and turned a little: about 20 steps of
+the real solver, so the kills land in every phase of a step (assembly, Newton, the writes
+of history, frames and checkpoint). The resumed history must equal the uninterrupted one
+to 1e-10 relative: the resumed run repeats the same arithmetic from the checkpoint, so
+only the last bits of the direct solver may differ.
+"""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from postprocess.tables import read_table
+from solver.output import read_checkpoint, read_pvd
+
+CASE = """
+[geometry]
+coils = 1.5
+[mesh]
+order = 1
+core_divisions = 1
+ring_divisions = 1
+elements_per_coil = 8
+[protocol]
+path = [[1.5, 0.35], [1.2, 0.35]]
+initial_step = 0.02
+max_step = 0.04
+[solver]
+linear_solver = "superlu"
+"""
+
+
+def solve_cmd(case_dir, *flags):
+    return [sys.executable, "-m", "helixfem", "solve", str(case_dir), *flags]
+
+
+def make_case(path):
+    path.mkdir()
+    (path / "case.toml").write_text(CASE)
+    return path
+
+
+def rows(case_dir):
+    f = case_dir / "results" / "history.csv"
+    if not f.exists():
+        return 0
+    return max(f.read_text().count("\n") - 1, 0)
+
+
+def assert_files_valid(case_dir):
+    res = case_dir / "results"
+    table = read_table(res / "history.csv")
+    assert np.isfinite(table["torque"]).all()
+    ck = read_checkpoint(res / "checkpoint.npz")
+    assert ck["history_rows"] <= len(table["step"])
+    for _, name in read_pvd(res / "solution.pvd"):
+        assert (res / name).stat().st_size > 0
+    return table
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    case = make_case(tmp_path_factory.mktemp("ref") / "case")
+    proc = subprocess.run(solve_cmd(case), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return case, read_table(case / "results" / "history.csv")
+
+
+def test_refuses_to_overwrite_results(reference):
+    case, _ = reference
+    before = (case / "results" / "history.csv").read_text()
+    proc = subprocess.run(solve_cmd(case), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "--resume" in proc.stderr and "--overwrite" in proc.stderr
+    assert (case / "results" / "history.csv").read_text() == before
+
+
+def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
+    _, ref = reference
+    n_ref = len(ref["step"])
+    assert n_ref >= 12, "the reference run is too short to interrupt meaningfully"
+    case = make_case(tmp_path / "case")
+    rng = random.Random(20261212)
+    kills = 0
+    flags: tuple = ()
+    for _ in range(4):
+        target = rows(case) + rng.randint(2, max(3, n_ref // 5))
+        if target >= n_ref - 1:
+            break
+        proc = subprocess.Popen(solve_cmd(case, *flags), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 300
+        while rows(case) < target and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+        time.sleep(rng.uniform(0.0, 0.3))  # land anywhere inside the next step
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+            kills += 1
+        proc.wait()
+        assert_files_valid(case)
+        flags = ("--resume",)
+    assert kills >= 3
+    proc = subprocess.run(solve_cmd(case, "--resume"), capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    got = assert_files_valid(case)
+    assert len(got["step"]) == n_ref
+    for col in ("step", "stage", "n", "z", "torque", "tension", "energy", "alpha"):
+        np.testing.assert_allclose(got[col], ref[col], rtol=1e-10, atol=1e-12 * np.nanmax(
+            np.abs(ref[col])) + 1e-300, err_msg=col)
