@@ -234,6 +234,12 @@ class SolverSpec:
     stability: bool = _key(True, "check the lowest eigenvalues of every reported state")
     quadrature_order: int = _key(0, "Gauss order (0: the element's default)",
                                  check=lambda x: 0 <= x <= 10, allowed="an integer in [0, 10]")
+    predictor: str = _key(
+        "linear",
+        "load-step predictor: linear (linearised response to the clamp increment) or "
+        "quadratic (plus the curvature fitted to the previous state; a resumed run is "
+        "bit-for-bit only if the checkpoint keeps that state)",
+        check=lambda x: x in ("linear", "quadratic"), allowed="'linear' or 'quadratic'")
 
 
 @dataclass(frozen=True)
@@ -253,6 +259,9 @@ class RodSpec:
     elements_per_coil: int = _key(24, "rod elements per coil",
                                   check=lambda x: 2 <= x <= 2000,
                                   allowed="an integer in [2, 2000]")
+    stretch_factor: float = _key(
+        100.0, "stretching stiffness of the rod over E·A (inextensible in the limit ∞)",
+        check=lambda x: 1 <= x <= 1e8, allowed="in [1, 1e8]")
 
 
 @dataclass(frozen=True)

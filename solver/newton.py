@@ -1,0 +1,509 @@
+"""Equilibrium and energy-minimisation solvers on the free dofs of a ``ClampedModel``.
+
+Three solvers share one convergence test and one block split of the tangent:
+
+- :func:`newton_solve` — Newton's method for g_f(x) = 0 at fixed clamp values, with a
+  backtracking line search. Used along a stable branch: it finds the equilibrium nearest
+  the predictor, whatever its stability (the path follower checks stability afterwards).
+- :func:`minimize_energy` — a Levenberg–Marquardt (eigen-shifted Newton) descent used to
+  leave an unstable state after a snap. It only ever lowers the energy, so it cannot fall
+  back onto the saddle it started below (see the docstring for the measured reason).
+- :func:`constrained_minimum` — Newton on E with one linear constraint (bordered
+  tangent): the minima at a fixed amplitude of a critical mode, which the snap follows.
+
+Convergence (both): ‖g_f‖ ≤ tol · max(‖g_c‖, force_floor), i.e. relative to the reaction
+scale at the clamps, in the units of the gradient (N for the FE rod). An absolute
+tolerance fails on the nearly incompressible rod, whose residual stagnates near 2.5e-8 N
+(pitfalls.md). When the residual has reached its round-off floor — it stopped falling
+(less than a factor 2 in one iteration) while already below ``stagnation_ratio · tol ·
+scale`` — the state is accepted and flagged ``stagnated``. A residual at the level
+floating point cannot resolve (10·eps·sqrt(n_f)·max|H_ii|·max|x|) is accepted as
+'roundoff' (the natural state, where the reactions are round-off themselves).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from solver.linear import Factor, factorize
+
+__all__ = [
+    "NewtonControls",
+    "NewtonResult",
+    "FreeBlocks",
+    "newton_solve",
+    "minimize_energy",
+    "constrained_minimum",
+    "ConstrainedResult",
+    "set_clamps",
+]
+
+_EPS = np.finfo(float).eps
+
+
+@dataclass(frozen=True)
+class NewtonControls:
+    """Settings of the nonlinear solvers.
+
+    tolerance         ‖g_f‖ ≤ tolerance · max(‖g_c‖, force_floor) means converged.
+    max_iterations    Newton iterations (factorisations) before giving up.
+    force_floor       lower bound of the reaction scale, in gradient units (N): the test
+                      is relative, but a state with zero reactions still needs a scale.
+    stagnation_ratio  a residual that stopped decreasing is accepted below
+                      stagnation_ratio · tolerance · scale (round-off floor); 0 disables.
+    armijo            sufficient-decrease constant of the line search.
+    max_backtracks    halvings of the step in the line search (2^-10 ≈ 1e-3 by default).
+    descent_iterations  iteration budget of :func:`minimize_energy` (a snap can travel far).
+    """
+
+    tolerance: float = 1e-8
+    max_iterations: int = 20
+    force_floor: float = 1e-12
+    stagnation_ratio: float = 1e3
+    armijo: float = 1e-4
+    max_backtracks: int = 10
+    descent_iterations: int = 1000
+
+
+@dataclass
+class NewtonResult:
+    """Outcome of a nonlinear solve.
+
+    x               final dof vector (the last accepted iterate when not converged).
+    converged       the convergence test (or the stagnation test) passed.
+    iterations      number of tangent factorisations performed.
+    reason          converged: 'converged', 'stagnated', 'roundoff'; failed:
+                    'max_iterations', 'nan', 'inadmissible', 'singular', 'line_search'.
+    residuals       ‖g_f‖ at each iterate, N.
+    reaction        ‖g_c‖ at the final iterate, N.
+    energy          E at the final iterate, N·mm.
+    gradient        g at the final iterate.
+    backtracks      total line-search halvings.
+    """
+
+    x: np.ndarray
+    converged: bool
+    iterations: int
+    reason: str
+    residuals: list[float] = field(default_factory=list)
+    reaction: float = math.nan
+    energy: float = math.nan
+    gradient: np.ndarray | None = None
+    backtracks: int = 0
+
+    @property
+    def stagnated(self) -> bool:
+        return self.reason == "stagnated"
+
+
+class FreeBlocks:
+    """Split a tangent into its free-free and free-clamped blocks, fast.
+
+    The models' Hessians keep one sparsity pattern, so the positions of H_ff and H_fc in
+    H.data are computed once (by extracting a matrix whose data are the entry numbers)
+    and every later split is two gathers. A changed pattern is detected and re-mapped.
+    """
+
+    def __init__(self, n_dofs: int, clamped: np.ndarray):
+        mask = np.ones(n_dofs, dtype=bool)
+        mask[np.asarray(clamped, dtype=int)] = False
+        self.n_dofs = n_dofs
+        self.free = np.flatnonzero(mask)
+        self.clamped = np.flatnonzero(~mask)
+        self._pattern = None  # (indptr, indices) of the mapped H
+        self._maps = None
+
+    def _build(self, h: sp.csr_matrix) -> None:
+        numbered = sp.csr_matrix(
+            (np.arange(1, h.nnz + 1, dtype=float), h.indices, h.indptr), shape=h.shape
+        )
+        maps = []
+        for cols in (self.free, self.clamped):
+            sub = numbered[self.free][:, cols].tocsr()
+            sub.sort_indices()
+            maps.append((sub.data.astype(np.int64) - 1, sub.indices.copy(), sub.indptr.copy(),
+                         (self.free.size, cols.size)))
+        self._pattern = (h.indptr.copy(), h.indices.copy())
+        self._maps = maps
+
+    def split(self, h: sp.spmatrix) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """(H_ff, H_fc) of the full tangent ``h``."""
+        h = sp.csr_matrix(h)
+        if not h.has_canonical_format:
+            h = h.copy()
+            h.sum_duplicates()
+        same = (
+            self._pattern is not None
+            and self._pattern[0].shape == h.indptr.shape
+            and self._pattern[1].shape == h.indices.shape
+            and np.array_equal(self._pattern[0], h.indptr)
+            and np.array_equal(self._pattern[1], h.indices)
+        )
+        if not same:
+            self._build(h)
+        out = []
+        for take, indices, indptr, shape in self._maps:
+            out.append(sp.csr_matrix((h.data[take], indices, indptr), shape=shape))
+        return out[0], out[1]
+
+
+def set_clamps(model, x: np.ndarray, n: float, z: float) -> np.ndarray:
+    """A copy of ``x`` with the clamped dofs at their values for the state (n, z)."""
+    y = np.array(x, dtype=float, copy=True)
+    y[model.clamped] = model.clamp_values(n, z)
+    return y
+
+
+def _finite_energy(model, x: np.ndarray) -> float:
+    e = float(model.energy(x))
+    return e if math.isfinite(e) else math.inf
+
+
+def _energy_noise(e: float) -> float:
+    """Round-off level of an energy value: changes below it are not measurable."""
+    return 100.0 * _EPS * abs(e)
+
+
+def _scale(g: np.ndarray, blocks: FreeBlocks, controls: NewtonControls) -> float:
+    return max(float(np.linalg.norm(g[blocks.clamped])), controls.force_floor)
+
+
+def _try_factorize(matrix: sp.spmatrix, method: str) -> Factor | None:
+    try:
+        factor = factorize(matrix, method)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError):
+        return None  # exactly singular tangent
+    return factor
+
+
+def newton_solve(
+    model,
+    x0: np.ndarray,
+    controls: NewtonControls = NewtonControls(),
+    linear_solver: str = "auto",
+    blocks: FreeBlocks | None = None,
+) -> NewtonResult:
+    """Newton's method on the free dofs of ``model`` from ``x0`` (clamps as set in x0).
+
+    Each iteration factorises H_ff and takes p = −H_ff⁻¹ g_f, then backtracks (halving):
+    - on the energy (Armijo, E(x+αp) ≤ E + c α g·p) when p is a descent direction whose
+      predicted decrease is above the energy's round-off level;
+    - otherwise on the residual (‖g_f(x+αp)‖² ≤ (1 − 2cα)‖g_f‖²): near convergence the
+      energy is flat to round-off, and on an indefinite tangent p need not descend.
+    A trial with E = inf or NaN (an inverted element) is always rejected.
+    """
+    blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
+    f = blocks.free
+    x = np.array(x0, dtype=float, copy=True)
+    e = _finite_energy(model, x)
+    if not math.isfinite(e):
+        return NewtonResult(x, False, 0, "inadmissible", energy=e)
+    g = np.asarray(model.gradient(x), dtype=float)
+    if not np.all(np.isfinite(g)):
+        return NewtonResult(x, False, 0, "nan", energy=e)
+    residuals: list[float] = []
+    backtracks = 0
+    iterations = 0
+    while True:
+        r = float(np.linalg.norm(g[f]))
+        scale = _scale(g, blocks, controls)
+        residuals.append(r)
+        done = _converged(residuals, scale, controls)
+        if done:
+            return NewtonResult(x, True, iterations, done, residuals, scale, e, g, backtracks)
+        if iterations >= controls.max_iterations:
+            return NewtonResult(x, False, iterations, "max_iterations", residuals, scale, e, g,
+                                backtracks)
+        h_ff, _ = blocks.split(model.hessian(x))
+        if r <= _roundoff_level(h_ff, x):
+            return NewtonResult(x, True, iterations, "roundoff", residuals, scale, e, g,
+                                backtracks)
+        iterations += 1
+        factor = _try_factorize(h_ff, linear_solver)
+        if factor is None:
+            return NewtonResult(x, False, iterations, "singular", residuals, scale, e, g,
+                                backtracks)
+        p = -np.asarray(factor.solve(g[f]), dtype=float)
+        if not np.all(np.isfinite(p)):
+            return NewtonResult(x, False, iterations, "nan", residuals, scale, e, g, backtracks)
+        step = _line_search(model, x, e, g, p, f, controls)
+        if step is None:
+            # no trial lowers the merit: at a round-off floor that is stagnation
+            near = r <= controls.stagnation_ratio * controls.tolerance * scale
+            reason = "stagnated" if near else "line_search"
+            return NewtonResult(x, near, iterations, reason, residuals, scale, e, g,
+                                backtracks)
+        x, e, g, halvings = step
+        backtracks += halvings
+        if not np.all(np.isfinite(g)):
+            return NewtonResult(x, False, iterations, "nan", residuals, scale, e, g, backtracks)
+
+
+def _converged(residuals: list[float], scale: float, controls: NewtonControls,
+               stagnation: bool = True) -> str:
+    """'converged', 'stagnated' or '' from the residual history."""
+    r = residuals[-1]
+    if r <= controls.tolerance * scale:
+        return "converged"
+    if (
+        stagnation
+        and controls.stagnation_ratio > 0
+        and len(residuals) >= 2
+        and r > 0.5 * residuals[-2]
+        and r <= controls.stagnation_ratio * controls.tolerance * scale
+    ):
+        return "stagnated"
+    return ""
+
+
+def _roundoff_level(h_ff: sp.csr_matrix, x: np.ndarray) -> float:
+    """‖g_f‖ that floating point cannot resolve, N: forces are differences of terms of
+    size K·|x| (stiffness times coordinates), each known to eps, summed in a norm over
+    n_f dofs: 10·eps·sqrt(n_f)·max|H_ii|·max|x|. A residual this small is converged
+    whatever the reactions (e.g. at the natural state, where they are round-off too)."""
+    n_f = h_ff.shape[0]
+    if n_f == 0:
+        return math.inf
+    diag = float(np.max(np.abs(h_ff.diagonal())))
+    return 10.0 * _EPS * math.sqrt(n_f) * diag * float(np.max(np.abs(x)))
+
+
+def _line_search(model, x, e, g, p, f, controls):
+    """Backtracking along p; returns (x, E, g, halvings) or None when every trial fails."""
+    slope = float(g[f] @ p)
+    use_energy = slope < 0 and -slope > _energy_noise(e)
+    r2 = float(g[f] @ g[f])
+    alpha = 1.0
+    for halvings in range(controls.max_backtracks + 1):
+        y = x.copy()
+        y[f] += alpha * p
+        ey = _finite_energy(model, y)
+        if math.isfinite(ey):
+            if use_energy:
+                if ey <= e + controls.armijo * alpha * slope:
+                    return y, ey, np.asarray(model.gradient(y), dtype=float), halvings
+            else:
+                gy = np.asarray(model.gradient(y), dtype=float)
+                ry2 = float(gy[f] @ gy[f]) if np.all(np.isfinite(gy)) else math.inf
+                if ry2 <= (1.0 - 2.0 * controls.armijo * alpha) * r2:
+                    return y, ey, gy, halvings
+        alpha *= 0.5
+    return None
+
+
+def minimize_energy(
+    model,
+    x0: np.ndarray,
+    controls: NewtonControls = NewtonControls(),
+    linear_solver: str = "auto",
+    blocks: FreeBlocks | None = None,
+    shift: float = 0.0,
+    trace: list | None = None,
+) -> NewtonResult:
+    """Descend the energy over the free dofs from ``x0`` to a local minimum.
+
+    Levenberg–Marquardt on the energy (a trust region in the form of an eigen-shift):
+    the step solves (H_ff + τI) p = −g_f, is accepted only if the energy falls with a
+    ratio ρ = ΔE / (g·p + ½ pᵀH_ff p) > 0.1, and τ (N/mm) is divided by 4 after a good
+    step (ρ > 0.75; to 0 once negligible, which is plain Newton with quadratic
+    convergence) and multiplied by 4 after a poor or rejected one (τ large makes the
+    step a short steepest descent). ``shift`` is the starting τ, e.g. 2·|λ_min| at an
+    unstable start, which makes H_ff + τI positive definite at once.
+
+    Why not Newton with a line search: started beside a saddle (the unstable symmetric
+    column of tests/test_path.py, perturbed by 1e-3 along the critical mode), plain
+    Newton goes back to the saddle in a few iterations because its step points at the
+    nearest stationary point; this descent cannot, since the saddle lies above every
+    accepted iterate. Why not pseudo-dynamics: its step is bounded by the stiffest mode,
+    hundreds of steps on the stiff 3D rod, where one LM step costs one factorisation.
+
+    Converged means the residual test of :func:`newton_solve`; the caller checks the
+    stability of the minimum found (a descent can stop on a degenerate saddle).
+    ``trace``, if a list, receives (τ, accepted, ρ, E, ‖g_f‖) per iteration.
+    """
+    blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
+    f = blocks.free
+    x = np.array(x0, dtype=float, copy=True)
+    e = _finite_energy(model, x)
+    if not math.isfinite(e):
+        return NewtonResult(x, False, 0, "inadmissible", energy=e)
+    g = np.asarray(model.gradient(x), dtype=float)
+    if not np.all(np.isfinite(g)):
+        return NewtonResult(x, False, 0, "nan", energy=e)
+    tau = max(float(shift), 0.0)
+    good, just_raised = 0, False
+    residuals: list[float] = []
+    iterations = 0
+    h_ff = None
+    while True:
+        r = float(np.linalg.norm(g[f]))
+        scale = _scale(g, blocks, controls)
+        residuals.append(r)
+        # with τ > 0 the steps converge linearly, which is not a round-off floor: the
+        # stagnation test only applies to plain Newton steps (τ = 0)
+        done = _converged(residuals, scale, controls, stagnation=tau == 0.0)
+        if done:
+            return NewtonResult(x, True, iterations, done, residuals, scale, e, g)
+        if iterations >= controls.descent_iterations:
+            return NewtonResult(x, False, iterations, "max_iterations", residuals, scale, e, g)
+        if h_ff is None:
+            h_ff, _ = blocks.split(model.hessian(x))
+            if r <= _roundoff_level(h_ff, x):
+                return NewtonResult(x, True, iterations, "roundoff", residuals, scale, e, g)
+            diag = np.abs(h_ff.diagonal())
+            tau_unit = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
+        iterations += 1
+        a = h_ff + tau * sp.identity(f.size, format="csr") if tau > 0 else h_ff
+        factor = _try_factorize(a, linear_solver)
+        p = None if factor is None else -np.asarray(factor.solve(g[f]), dtype=float)
+        accepted = False
+        rho = -1.0
+        tau_needed = 0.0  # a lower bound of the shift that makes H_ff + τI definite
+        if p is not None and np.all(np.isfinite(p)):
+            slope = float(g[f] @ p)
+            curvature = float(p @ (h_ff @ p))
+            predicted = slope + 0.5 * curvature
+            if curvature <= 0 and p @ p > 0:
+                tau_needed = -2.0 * curvature / float(p @ p)
+            y = x.copy()
+            y[f] += p
+            ey = _finite_energy(model, y)
+            if math.isfinite(ey) and slope < 0:
+                noise = _energy_noise(e) + _energy_noise(ey)
+                if -predicted > noise and ey < e:
+                    rho = (ey - e) / predicted
+                    accepted = rho > 0.1
+                elif -predicted <= noise and ey <= e + noise:
+                    # energy flat to round-off: judge the step by the residual instead
+                    gy = np.asarray(model.gradient(y), dtype=float)
+                    if np.all(np.isfinite(gy)) and np.linalg.norm(gy[f]) < r:
+                        accepted, rho = True, 1.0
+            if accepted and (curvature < 0 or rho > 0.75):
+                # negative curvature along p, or a model that predicted the decrease well:
+                # the energy may keep falling beyond the step, so extrapolate along it
+                # (energy evaluations only; measured to save factorisations in the long
+                # soft valleys of the clamped helix).
+                alpha = 1.0
+                while alpha < 1024.0:
+                    y2 = x.copy()
+                    y2[f] += 2.0 * alpha * p
+                    e2 = _finite_energy(model, y2)
+                    if not e2 < ey:
+                        break
+                    y, ey, alpha = y2, e2, 2.0 * alpha
+            if accepted:
+                x, e = y, ey
+                g = np.asarray(model.gradient(x), dtype=float)
+                if not np.all(np.isfinite(g)):
+                    return NewtonResult(x, False, iterations, "nan", residuals, scale, e, g)
+                h_ff = None  # new point, new tangent
+        if trace is not None:
+            trace.append((tau, accepted, rho, e, r))
+        good = good + 1 if accepted and rho > 0.75 else 0
+        if good and (good >= 2 or not just_raised):
+            # lower τ after a good step — but after a rejection, only after two in a
+            # row: in the long soft valleys of the helix the τ that just failed fails
+            # again, and each failure costs a factorisation (measured on two descents of
+            # the 3-coil Kirchhoff rod after its snap: 306 → 142 and 160 → 134 iterations)
+            tau = tau / 4.0 if tau > 1e-10 * tau_unit else 0.0
+            tau = max(tau, tau_needed)  # stay definite along the negative curvature seen
+            just_raised = False
+        elif not accepted or rho < 0.25:
+            # negative curvature along p (the Rayleigh quotient) bounds the shift needed
+            # from below: jump there at once instead of creeping up by factors of 4.
+            tau = max(4.0 * tau, tau_needed, 1e-8 * tau_unit)
+            just_raised = True
+        if not accepted:
+            # the residual of the unchanged iterate is not a new measurement
+            residuals.pop()
+
+
+@dataclass
+class ConstrainedResult:
+    """A minimum of E on the hyperplane direction·(x_f − reference_f) = offset·|direction|².
+
+    x, converged, iterations, energy, gradient as in NewtonResult; multiplier μ of the
+    constraint (g_f + μ·direction = 0), so that the energy along the family of constrained
+    minima changes as dE/d(offset) = −μ·|direction|²."""
+
+    x: np.ndarray
+    converged: bool
+    iterations: int
+    energy: float
+    gradient: np.ndarray | None
+    multiplier: float
+
+
+def constrained_minimum(
+    model,
+    x0: np.ndarray,
+    reference: np.ndarray,
+    direction: np.ndarray,
+    offset: float,
+    controls: NewtonControls = NewtonControls(),
+    linear_solver: str = "auto",
+    blocks: FreeBlocks | None = None,
+) -> ConstrainedResult:
+    """Newton on the Lagrangian E + μ·c with c = direction·(x_f − reference_f) −
+    offset·|direction|², over the free dofs, from x0 (bordered tangent
+    [[H_ff, d], [dᵀ, 0]] factorised as one sparse matrix). The constraint is linear, so
+    after the first step every iterate satisfies it and the steps descend E on the plane
+    (Armijo with halving; a trial with E = inf is rejected). Used to follow a soft
+    critical mode far from a saddle, where a straight move along the mode meets the stiff
+    modes at second order (see solver.stability.snap_to_stable)."""
+    blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
+    f = blocks.free
+    d = np.asarray(direction, dtype=float)
+    dd = float(d @ d)
+    x = np.array(x0, dtype=float, copy=True)
+    e = _finite_energy(model, x)
+    g = np.asarray(model.gradient(x), dtype=float)
+    if not (math.isfinite(e) and np.all(np.isfinite(g))):
+        return ConstrainedResult(x, False, 0, e, g, math.nan)
+    mu = -float(g[f] @ d) / dd
+    column = sp.csr_matrix(d[:, None])
+    for iterations in range(controls.max_iterations + 1):
+        c = float(d @ (x[f] - reference[f])) - offset * dd
+        r = g[f] + mu * d
+        rn = float(np.linalg.norm(r))
+        scale = _scale(g, blocks, controls)
+        h_ff, _ = blocks.split(model.hessian(x))
+        small_c = abs(c) <= 1e-12 * max(abs(offset) * dd, 1e-300) + 1e-14 * math.sqrt(dd)
+        if small_c and (rn <= controls.tolerance * scale or rn <= _roundoff_level(h_ff, x)):
+            return ConstrainedResult(x, True, iterations, e, g, mu)
+        if iterations == controls.max_iterations:
+            break
+        bordered = sp.bmat([[h_ff, column], [column.T, None]], format="csr")
+        factor = _try_factorize(bordered, linear_solver)
+        if factor is None:
+            break
+        sol = np.asarray(factor.solve(-np.concatenate([r, [c]])), dtype=float)
+        if not np.all(np.isfinite(sol)):
+            break
+        dx, dmu = sol[:-1], float(sol[-1])
+        slope = float(g[f] @ dx)
+        use_energy = small_c and slope < 0 and -slope > _energy_noise(e)
+        alpha, accepted = 1.0, False
+        for _ in range(controls.max_backtracks + 1):
+            y = x.copy()
+            y[f] += alpha * dx
+            ey = _finite_energy(model, y)
+            if math.isfinite(ey):
+                if use_energy:
+                    accepted = ey <= e + controls.armijo * alpha * slope
+                    gy = np.asarray(model.gradient(y), dtype=float) if accepted else None
+                else:
+                    gy = np.asarray(model.gradient(y), dtype=float)
+                    mu_y = mu + alpha * dmu
+                    accepted = (not small_c) or np.linalg.norm(gy[f] + mu_y * d) < rn
+                if accepted:
+                    break
+            alpha *= 0.5
+        if not accepted or not np.all(np.isfinite(gy)):
+            break
+        x, e, g, mu = y, ey, gy, mu + alpha * dmu
+    return ConstrainedResult(x, False, controls.max_iterations, e, g, mu)

@@ -1,0 +1,567 @@
+"""The stability-aware path follower shared by the 3D FE rod and the Kirchhoff rod.
+
+:func:`follow_path` drives any ``solver.model.ClampedModel`` along a polyline of
+waypoints in (n, z) and hands every converged, stable state to ``on_step`` as soon as
+it is found. One load step from the equilibrium x_A at (n_A, z_A) to (n_B, z_B):
+
+1. Predictor — from the tangent factorised at x_A (pitfalls.md: a kinematic predictor
+   changes the volume of the incompressible rod; these do not): 'quadratic',
+   x_A + h·t + h²·q with t = −H_ff⁻¹H_fc·c' the response to the clamp velocity and q the
+   curvature fitted to the state before on the same segment; 'linear' (default), the
+   linearised response H_ff δx_f = −(g_f + H_fc δx_c) to the clamp increment (also
+   used by 'quadratic' where there is no state before: the first step of a segment,
+   after a snap). See _predict for the
+   measurement on the FE rod.
+2. Corrector — Newton with line search (solver.newton.newton_solve).
+3. Stability — the lowest eigenvalues of H_ff at the new state, from the factorisation
+   that also serves the next predictor (solver.stability.linearise).
+4. Step control — in the normalised plane (n/n_scale, z/z_scale) = (n/|n0|, z/L):
+   grow by ``growth`` after a step that converged in ≤ ``fast_iterations`` iterations
+   with no cut, cut by ``cut`` when Newton fails or the new state is unstable, land
+   exactly on every waypoint, and raise :class:`PathError` below ``min_step``. A step
+   whose energy change does not match the reactions' work (Newton slid across a fold
+   onto another branch) counts as failed.
+5. Loss of stability — the cuts bisect the step towards the critical point, reporting
+   the stable states on the way; once a failing step is ≤ ``locate_tolerance`` the
+   critical point lies inside it, and the follower snaps: from the unstable equilibrium
+   at B (a bifurcation) or from x_A with the clamps of B (a fold, where no equilibrium is
+   left nearby), it descends the energy along the critical mode to a stable state at B
+   (solver.stability.snap_to_stable) and reports it with an event.
+
+Resuming from a record (``start=record``) repeats exactly the arithmetic of the
+uninterrupted run (the tangent at the record is rebuilt the same way, eigen-solvers
+are seeded), so the resumed records equal the uninterrupted ones bit for bit as long
+as the model and the linear solver are deterministic — and as long as the record
+keeps ``x_previous`` and ``arc_previous`` (the quadratic predictor's data; without
+them the first resumed step uses the linear predictor and converges to the same
+equilibrium only within the Newton tolerance).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from solver.model import Loads
+from solver.newton import FreeBlocks, NewtonControls, NewtonResult, newton_solve, set_clamps
+from solver.stability import Linearisation, classify_event, linearise, snap_to_stable
+
+__all__ = [
+    "PathControls",
+    "PathError",
+    "PathResult",
+    "StepRecord",
+    "controls_from_case",
+    "follow_path",
+    "waypoints_from_case",
+]
+
+
+@dataclass(frozen=True)
+class PathControls:
+    """Step control of :func:`follow_path`. Step sizes are distances in the normalised
+    plane (n/n_scale, z/z_scale); for a case n_scale = |n0| and z_scale = L.
+
+    initial_step, min_step, max_step   first, smallest and largest step.
+    growth, cut                         step factors after a fast step / a failure.
+    fast_iterations                     a step that converged in at most this many Newton
+                                        iterations (without a cut) makes the next bigger.
+    locate_tolerance                    a failing step this short brackets the critical
+                                        point: snap instead of cutting further
+                                        (raised to min_step if below it).
+    snap_amplitude                      first step along the critical mode in a snap, in
+                                        units of length_scale (the search along the mode
+                                        goes up to 1000× that).
+    length_scale                        mm; 0: the largest |dof| of the natural state
+                                        (1 if that is 0). A case sets max(R0, d).
+    n_eigenvalues                       eigenvalues nearest zero computed per state.
+    predictor                           'quadratic' (linearised response to the clamp
+                                        velocity plus the curvature fitted to the state
+                                        before; 'linear' where there is none), 'linear'
+                                        (linearised response to the clamp increment) or
+                                        'none' (old free dofs, new clamps).
+    jump_tolerance                      largest relative mismatch of energy change and
+                                        reactions' work in a step (see _jumped).
+    release_tolerance                   a snap that releases less than this fraction of
+                                        the energy and keeps the perversion count is
+                                        reported as a regular step (no event).
+    newton                              nonlinear solver settings.
+    """
+
+    initial_step: float = 0.004
+    min_step: float = 1e-5
+    max_step: float = 0.02
+    growth: float = 1.5
+    cut: float = 0.5
+    fast_iterations: int = 4
+    locate_tolerance: float = 1e-4
+    n_scale: float = 1.0
+    z_scale: float = 1.0
+    snap_amplitude: float = 1e-3
+    length_scale: float = 0.0
+    n_eigenvalues: int = 3
+    predictor: str = "linear"
+    jump_tolerance: float = 0.2
+    release_tolerance: float = 1e-9
+    newton: NewtonControls = field(default_factory=NewtonControls)
+
+    def __post_init__(self):
+        if not 0 < self.min_step <= self.initial_step <= self.max_step:
+            raise ValueError(
+                "steps must satisfy 0 < min_step <= initial_step <= max_step, got "
+                f"{self.min_step}, {self.initial_step}, {self.max_step}"
+            )
+        if not 0 < self.cut < 1 or self.growth < 1:
+            raise ValueError(f"need 0 < cut < 1 and growth >= 1, got {self.cut}, {self.growth}")
+        if self.predictor not in ("quadratic", "linear", "none"):
+            raise ValueError(
+                f"predictor '{self.predictor}': allowed 'quadratic', 'linear', 'none'")
+        if self.n_scale <= 0 or self.z_scale <= 0:
+            raise ValueError("n_scale and z_scale must be > 0")
+
+
+def controls_from_case(case, **overrides) -> PathControls:
+    """PathControls from a case's [protocol] and [solver] tables (helixfem.case)."""
+    p, s, g = case.protocol, case.solver, case.geometry
+    base = dict(
+        initial_step=p.initial_step,
+        min_step=p.min_step,
+        max_step=p.max_step,
+        locate_tolerance=max(p.min_step, min(1e-4, p.initial_step)),
+        n_scale=abs(g.coils),
+        z_scale=g.length,
+        length_scale=max(g.radius, g.thickness),
+        predictor=getattr(s, "predictor", "linear"),
+        newton=NewtonControls(tolerance=s.tolerance, max_iterations=s.max_iterations),
+    )
+    base.update(overrides)
+    return PathControls(**base)
+
+
+def waypoints_from_case(case) -> list[tuple[float, float]]:
+    """The case's protocol as absolute (n, z) waypoints: z = (z/L)·L, mm."""
+    length = case.geometry.length
+    return [(n, zl * length) for n, zl in case.protocol.waypoints(case.geometry)]
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One converged, stable state on the path.
+
+    step            counter, 0 for the start state.
+    stage           index of the protocol segment the state lies on (ends included).
+    n, z            winding number (turns) and height (mm).
+    x               dof vector (None in PathResult.records when keep_states=False).
+    energy          stored energy, N·mm.
+    loads           solver.model.Loads from the reactions.
+    iterations      Newton iterations of the accepted step (plus descent iterations
+                    for a snap).
+    min_eigenvalue  lowest eigenvalue of H_ff found, N/mm (NaN with stability off).
+    event           '' or 'injection', 'absorption', 'snap'.
+    event_info      None, or for an event: kind ('fold' | 'bifurcation'), the state
+                    before (n_before, z_before, energy_before, torque_before,
+                    tension_before, alpha_before, perversions_before,
+                    min_eigenvalue_before), after (energy_after, torque_after,
+                    tension_after, alpha_after, perversions_after), work (mandrel
+                    work from before to after along the lost branch, N·mm, first order),
+                    energy_released = energy_before + work − energy_after, the bracket
+                    of the critical point (n_lo, z_lo, n_hi, z_hi), descent_iterations,
+                    descent_rounds, mode_sign.
+    arc             normalised distance along the segment ``stage``.
+    step_size       normalised size of the step that reached this state.
+    next_step       normalised size of the next step to try (resume state).
+    residual        ‖g_f‖ at the state, gradient units (N).
+    cuts            step cuts before this step was accepted.
+    x_previous, arc_previous   the state before on the same stage and its arc (None,
+                    NaN after a stage change or a snap): the quadratic predictor's data,
+                    needed in ``start`` for a bit-for-bit resume.
+    """
+
+    step: int
+    stage: int
+    n: float
+    z: float
+    x: np.ndarray | None
+    energy: float
+    loads: Loads
+    iterations: int
+    min_eigenvalue: float
+    event: str = ""
+    event_info: dict | None = None
+    arc: float = 0.0
+    step_size: float = 0.0
+    next_step: float = 0.0
+    residual: float = 0.0
+    cuts: int = 0
+    x_previous: np.ndarray | None = None
+    arc_previous: float = math.nan
+
+
+@dataclass
+class PathResult:
+    """All records delivered (x dropped if keep_states=False, except in ``last`` and
+    ``events``), the events among them, the last record, and whether the path ended."""
+
+    records: list[StepRecord]
+    events: list[StepRecord]
+    last: StepRecord | None
+    completed: bool
+
+
+class PathError(RuntimeError):
+    """The path follower could not continue. ``n``, ``z`` the state it failed to reach;
+    ``result`` the PathResult of everything delivered before (also handed to on_step)."""
+
+    def __init__(self, message: str, n: float, z: float, stage: int, result: PathResult):
+        super().__init__(message)
+        self.n, self.z, self.stage, self.result = n, z, stage, result
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold back Ctrl-C while a record is being delivered: the callbacks (which write
+    files) finish, then the interrupt is raised. Only the main thread gets signals."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if not callable(previous):  # SIG_IGN / SIG_DFL: nothing to defer
+        yield
+        return
+    caught = []
+    signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            previous(signal.SIGINT, caught[0])
+
+
+@dataclass
+class _State:
+    """The follower's state between steps: an accepted equilibrium and its tangent."""
+
+    x: np.ndarray
+    gradient: np.ndarray
+    energy: float
+    lin: Linearisation
+    stage: int
+    arc: float
+    n: float
+    z: float
+    h: float
+    step: int
+    x_previous: np.ndarray | None = None  # the state before, on the same stage
+    arc_previous: float = math.nan
+
+
+class _Segments:
+    """The polyline: normalised segment lengths and exact points along it."""
+
+    def __init__(self, waypoints: Sequence[tuple[float, float]], controls: PathControls):
+        self.points = [(float(n), float(z)) for n, z in waypoints]
+        if len(self.points) < 1:
+            raise ValueError("follow_path needs at least one waypoint")
+        self.lengths = [
+            math.hypot((b[0] - a[0]) / controls.n_scale, (b[1] - a[1]) / controls.z_scale)
+            for a, b in zip(self.points[:-1], self.points[1:], strict=True)
+        ]
+
+    def __len__(self) -> int:
+        return len(self.lengths)
+
+    def point(self, stage: int, arc: float) -> tuple[float, float]:
+        if arc >= self.lengths[stage]:
+            return self.points[stage + 1]
+        (n0, z0), (n1, z1) = self.points[stage], self.points[stage + 1]
+        t = arc / self.lengths[stage]
+        return n0 + t * (n1 - n0), z0 + t * (z1 - z0)
+
+
+def follow_path(
+    model,
+    waypoints_nz: Sequence[tuple[float, float]],
+    controls: PathControls = PathControls(),
+    on_step: Callable[[StepRecord], None] | None = None,
+    start: StepRecord | None = None,
+    linear_solver: str = "auto",
+    stability: bool = True,
+    progress: Callable[[StepRecord], None] | None = None,
+    keep_states: bool = True,
+) -> PathResult:
+    """Follow the stable equilibria of ``model`` along ``waypoints_nz`` [(n, z mm), ...].
+
+    The first waypoint is the start: without ``start``, the equilibrium there is solved
+    from ``model.natural_state()`` and delivered as step 0. With ``start`` (a StepRecord
+    delivered by an earlier run, x included) the run continues after it.
+    ``on_step(record)`` then ``progress(record)`` receive each converged stable state
+    as it is found; Ctrl-C during them is held until they return. With
+    ``stability=False`` no eigenvalues are computed and no snap is attempted.
+    Raises PathError (with the records so far) when the step falls below min_step.
+    """
+    controls = replace(
+        controls, locate_tolerance=max(controls.locate_tolerance, controls.min_step)
+    )
+    blocks = FreeBlocks(model.n_dofs, model.clamped)
+    segments = _Segments(waypoints_nz, controls)
+    x_nat = np.asarray(model.natural_state(), dtype=float)
+    length_scale = controls.length_scale
+    if length_scale <= 0:
+        length_scale = float(np.max(np.abs(x_nat))) if x_nat.size else 0.0
+    amplitude = controls.snap_amplitude * (length_scale if length_scale > 0 else 1.0)
+    result = PathResult([], [], None, False)
+
+    def deliver(record: StepRecord) -> None:
+        result.last = record
+        result.records.append(
+            record if keep_states else replace(record, x=None, x_previous=None))
+        if record.event:
+            result.events.append(record)
+        with _sigint_deferred():
+            if on_step is not None:
+                on_step(record)
+            if progress is not None:
+                progress(record)
+
+    def lin_at(x: np.ndarray) -> Linearisation:
+        return linearise(model, x, blocks, linear_solver, stability, controls.n_eigenvalues)
+
+    if start is None:
+        n, z = segments.points[0]
+        x0 = set_clamps(model, x_nat, n, z)
+        res = newton_solve(model, x0, controls.newton, linear_solver, blocks)
+        if not res.converged:
+            raise PathError(
+                f"no equilibrium at the start (n = {n:.6g}, z = {z:.6g} mm): Newton "
+                f"{res.reason} after {res.iterations} iterations", n, z, 0, result)
+        lin = lin_at(res.x)
+        if stability and not lin.stable:
+            raise PathError(
+                f"the start state (n = {n:.6g}, z = {z:.6g} mm) is unstable: lowest "
+                f"eigenvalue {lin.min_eigenvalue:.4g} N/mm", n, z, 0, result)
+        state = _State(res.x, res.gradient, res.energy, lin, 0, 0.0, n, z,
+                       controls.initial_step, 0)
+        deliver(_record(model, state, res.iterations, 0.0, 0, "", None))
+    else:
+        if start.x is None:
+            raise ValueError("start record has no state x (keep_states=False drops it)")
+        x = np.array(start.x, dtype=float, copy=True)
+        g = np.asarray(model.gradient(x), dtype=float)
+        # plain Python numbers: a record read back from a file may hold numpy scalars
+        state = _State(x, g, float(model.energy(x)), lin_at(x), int(start.stage),
+                       float(start.arc), float(start.n), float(start.z),
+                       float(start.next_step), int(start.step),
+                       None if start.x_previous is None else np.array(start.x_previous,
+                                                                      dtype=float),
+                       float(start.arc_previous))
+
+    while state.stage < len(segments):
+        remaining = segments.lengths[state.stage] - state.arc
+        if remaining <= 1e-12 * max(segments.lengths[state.stage], 1.0):
+            state.stage, state.arc = state.stage + 1, 0.0
+            state.x_previous, state.arc_previous = None, math.nan  # new direction
+            continue
+        state = _advance(model, state, segments, controls, blocks, linear_solver, stability,
+                         amplitude, lin_at, deliver, result)
+    result.completed = True
+    return result
+
+
+def _predict(model, state: _State, stage: int, arc_new: float, n: float, z: float,
+             segments: _Segments, controls: PathControls, blocks: FreeBlocks) -> np.ndarray:
+    """Start of Newton at (n, z): new clamps, free dofs predicted from the tangent at x_A.
+
+    'linear': δx_f = −H_ff⁻¹(g_f + H_fc δx_c) for the clamp increment δx_c.
+    'quadratic': x_f(A + h) = x_A + h·t + h²·q with t = −H_ff⁻¹ H_fc c'(s) the tangent
+    (c' the clamp velocity along the segment, central differences over 1e-5) and q
+    fitted to the state before (x_P at A − h_P): q = (x_P − x_A + h_P·t)/h_P². Measured
+    on the FE rod (hex8, 1.5 coils, unwinding steps of 0.0075 turns): initial residual
+    16.7 N with 'linear' (its error is the O(h²) rigid-rotation term times the bulk
+    modulus), 0.10 N with 'quadratic'; Newton iterations 9–13 → 3.
+    """
+    y = set_clamps(model, state.x, n, z)
+    if controls.predictor == "none" or state.lin.factor is None:
+        return y
+    f, c = blocks.free, blocks.clamped
+    solve = state.lin.factor.solve
+    if (controls.predictor == "quadratic" and state.x_previous is not None
+            and state.stage == stage):
+        h, h_p = arc_new - state.arc, state.arc - state.arc_previous
+        delta = 1e-5
+        n_hi, z_hi = segments.point(stage, state.arc + delta)
+        n_lo, z_lo = segments.point(stage, max(state.arc - delta, 0.0))
+        span = (state.arc + delta) - max(state.arc - delta, 0.0)
+        velocity = (model.clamp_values(n_hi, z_hi) - model.clamp_values(n_lo, z_lo)) / span
+        t = -np.asarray(solve(state.lin.h_fc @ velocity), dtype=float)
+        q = (state.x_previous[f] - state.x[f] + h_p * t) / h_p**2
+        y[f] = state.x[f] + h * t + h * h * q
+        return y
+    dc = y[c] - state.x[c]
+    rhs = state.gradient[f] + state.lin.h_fc @ dc
+    y[f] = state.x[f] - np.asarray(solve(rhs), dtype=float)
+    return y
+
+
+def _advance(model, state, segments, controls, blocks, linear_solver, stability, amplitude,
+             lin_at, deliver, result) -> _State:
+    """One accepted step (with its cuts, and a snap if the path lost stability)."""
+    stage, arc = state.stage, state.arc
+    seg_len = segments.lengths[stage]
+    h_try = state.h
+    cuts = 0
+    newton_iterations = 0
+    while True:
+        remaining = seg_len - arc
+        landing = h_try >= remaining or remaining - h_try < controls.min_step
+        arc_new = seg_len if landing else arc + h_try
+        step_len = remaining if landing else h_try
+        n_new, z_new = segments.point(stage, arc_new)
+        y = _predict(model, state, stage, arc_new, n_new, z_new, segments, controls, blocks)
+        res = newton_solve(model, y, controls.newton, linear_solver, blocks)
+        newton_iterations += res.iterations
+        failure, lin_new = "newton", None
+        if res.converged and _jumped(state, res, blocks, controls):
+            failure = "jump"
+        elif res.converged:
+            lin_new = lin_at(res.x)
+            if not stability or lin_new.stable:
+                base = state.h if cuts == 0 else step_len
+                fast = cuts == 0 and res.iterations <= controls.fast_iterations
+                h_next = min(base * controls.growth, controls.max_step) if fast else base
+                same = state.stage == stage and state.arc < arc_new
+                new = _State(res.x, res.gradient, res.energy, lin_new, stage, arc_new, n_new,
+                             z_new, max(h_next, controls.min_step), state.step + 1,
+                             state.x if same else None, state.arc if same else math.nan)
+                deliver(_record(model, new, res.iterations, step_len, cuts, "", None))
+                return new
+            failure = "unstable"
+        if stability and step_len <= controls.locate_tolerance * (1 + 1e-9):
+            snapped = _snap(model, state, res, lin_new, failure, n_new, z_new, arc, arc_new,
+                            stage, segments, controls, blocks, linear_solver, amplitude)
+            if snapped is not None:
+                new, info = snapped
+                event = classify_event(info["perversions_before"], info["perversions_after"])
+                iterations = newton_iterations + info["descent_iterations"]
+                if _no_jump(info, controls):
+                    # the descent found the same branch again (Newton only failed on a
+                    # very soft mode): a regular step, no event, no step growth
+                    new.h = step_len
+                    event, info = "", None
+                deliver(_record(model, new, iterations, step_len, cuts, event, info))
+                return new
+        cuts += 1
+        h_try = step_len * controls.cut
+        if h_try < controls.min_step:
+            reason = {"unstable": "unstable state", "jump": "jump off the branch"}.get(
+                failure, f"Newton {res.reason}")
+            raise PathError(
+                f"path following stopped on stage {stage} going from n = {state.n:.8g}, "
+                f"z = {state.z:.8g} mm to n = {n_new:.8g}, z = {z_new:.8g} mm: {reason} "
+                f"after {res.iterations} iterations, and the step {h_try:.3g} would be "
+                f"below min_step = {controls.min_step:.3g}; the last converged state "
+                f"(step {state.step}) is n = {state.n:.8g}, z = {state.z:.8g} mm",
+                n_new, z_new, stage, result)
+
+
+def _jumped(state: _State, res: NewtonResult, blocks: FreeBlocks,
+            controls: PathControls) -> bool:
+    """Did Newton leave the branch? Along a branch dE = g_c·dx_c (the reactions' work),
+    so the energy change of a step must match the trapezoidal work ½(g_c,A + g_c,B)·Δx_c
+    up to the rule's O(h³) error; a converged state that misses it by more than
+    ``jump_tolerance`` of the step's work lies on another branch (Newton slid across a
+    fold). Such a step is cut like a failed one, which bisects towards the fold."""
+    c = blocks.clamped
+    dc = res.x[c] - state.x[c]
+    work = 0.5 * float((state.gradient[c] + res.gradient[c]) @ dc)
+    de = res.energy - state.energy
+    noise = 1e3 * np.finfo(float).eps * max(abs(res.energy), abs(state.energy))
+    return abs(de - work) > controls.jump_tolerance * max(abs(work), abs(de)) + noise
+
+
+def _no_jump(info: dict, controls: PathControls) -> bool:
+    """A descent that released no energy (≤ release_tolerance of the energy, 1e-9 by
+    default: round-off of the energies and of the first-order work is ~1e-12 of them)
+    and kept the number of perversions did not snap."""
+    scale = max(abs(info["energy_before"]), abs(info["energy_after"]), abs(info["work"]))
+    return (info["perversions_before"] == info["perversions_after"]
+            and info["energy_released"] <= controls.release_tolerance * scale)
+
+
+def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, arc_new,
+          stage, segments, controls, blocks, linear_solver, amplitude):
+    """Descend to a stable state at (n_new, z_new) past a critical point; None if none."""
+    if failure == "unstable":
+        kind = "bifurcation"
+        x_from, lin_from, e_from = res.x, lin_new, res.energy
+        n_from, z_from = n_new, z_new
+        g_from = res.gradient
+    else:
+        kind = "fold"
+        x_from = set_clamps(model, state.x, n_new, z_new)
+        lin_from, e_from = state.lin, state.energy
+        n_from, z_from = state.n, state.z
+        g_from = state.gradient
+    outcome = snap_to_stable(model, x_from, lin_from.mode, lin_from.min_eigenvalue, blocks,
+                             controls.newton, amplitude, linear_solver)
+    if outcome is None:
+        return None
+    x_before = res.x if kind == "bifurcation" else state.x
+    loads_before = model.loads(x_before, g_from)
+    g_after = outcome.result.gradient
+    loads_after = model.loads(outcome.x, g_after)
+    c = blocks.clamped
+    work = float(g_from[c] @ (outcome.x[c] - x_before[c])) if kind == "fold" else 0.0
+    chi_b, chi_a = model.chirality(x_before), model.chirality(outcome.x)
+    n_lo, z_lo = segments.point(stage, arc)
+    info = dict(
+        kind=kind,
+        n_before=n_from, z_before=z_from, energy_before=e_from,
+        torque_before=loads_before.torque, tension_before=loads_before.tension,
+        alpha_before=chi_b.alpha, perversions_before=len(chi_b.perversions),
+        min_eigenvalue_before=lin_from.min_eigenvalue,
+        energy_after=outcome.result.energy,
+        torque_after=loads_after.torque, tension_after=loads_after.tension,
+        alpha_after=chi_a.alpha, perversions_after=len(chi_a.perversions),
+        work=work,
+        energy_released=e_from + work - outcome.result.energy,
+        n_lo=n_lo, z_lo=z_lo, n_hi=n_new, z_hi=z_new,
+        descent_iterations=outcome.iterations, descent_rounds=outcome.rounds,
+        mode_sign=outcome.sign,
+    )
+    new = _State(outcome.x, g_after, outcome.result.energy, outcome.linearisation, stage,
+                 arc_new, n_new, z_new, controls.initial_step, state.step + 1)
+    return new, info
+
+
+def _record(model, state: _State, iterations: int, step_len: float, cuts: int, event: str,
+            info: dict | None) -> StepRecord:
+    g = state.gradient
+    free = np.ones(model.n_dofs, dtype=bool)
+    free[model.clamped] = False
+    return StepRecord(
+        step=state.step,
+        stage=state.stage,
+        n=state.n,
+        z=state.z,
+        x=state.x,
+        energy=state.energy,
+        loads=model.loads(state.x, g),
+        iterations=iterations,
+        min_eigenvalue=state.lin.min_eigenvalue,
+        event=event,
+        event_info=info,
+        arc=state.arc,
+        step_size=step_len,
+        next_step=state.h,
+        residual=float(np.linalg.norm(g[free])),
+        cuts=cuts,
+        x_previous=state.x_previous,
+        arc_previous=state.arc_previous,
+    )

@@ -1,0 +1,284 @@
+"""Stability of equilibria and the snap off an unstable one.
+
+- :func:`linearise` — the tangent of a converged state, split and factorised once, with
+  the lowest eigenpairs of H_ff. The same factor serves the stability test (shift-invert
+  Lanczos at σ = 0) and the predictor of the next load step (solver/path.py).
+- :func:`snap_to_stable` — leave an unstable state along its critical mode (following
+  the constrained minima at growing mode amplitude) and descend the energy
+  (solver.newton.minimize_energy) to a stable equilibrium at the same (n, z).
+- :func:`classify_event` — 'injection', 'absorption' or 'snap' from the perversion counts.
+
+A state is stable when the lowest eigenvalue of the free-free tangent H_ff is positive
+(strictly: a zero eigenvalue is the critical point itself and is not reported as stable).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from solver.linear import Factor, factorize
+from solver.newton import (
+    FreeBlocks,
+    NewtonControls,
+    NewtonResult,
+    constrained_minimum,
+    minimize_energy,
+)
+
+__all__ = [
+    "Linearisation",
+    "SnapOutcome",
+    "classify_event",
+    "linearise",
+    "lowest_eigenpairs",
+    "normalise_mode",
+    "snap_to_stable",
+]
+
+#: below this many free dofs the eigenvalues are computed densely (exact and fast).
+DENSE_LIMIT = 200
+
+
+def lowest_eigenpairs(
+    h_ff: sp.spmatrix,
+    factor: Factor | None = None,
+    k: int = 3,
+    linear_solver: str = "auto",
+    sigma: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending, N/mm) and eigenvectors (columns) of H_ff nearest zero.
+
+    Large systems: ARPACK in shift-invert mode at σ = 0 with OPinv = ``factor`` (the
+    factorisation of H_ff itself, reused), which converges in a few Lanczos steps on
+    the eigenvalues nearest zero. These contain the lowest eigenvalue unless an
+    eigenvalue lies below −|λ_k|; along a path followed in small steps from a stable
+    state, eigenvalues cross zero one at a time, so a negative one is near zero when it
+    appears. The start vector is fixed (seeded), so the result is deterministic.
+    Small systems (≤ DENSE_LIMIT dofs): dense symmetric eigensolver, all eigenvalues.
+    ``factor`` must factorise H_ff − σI; with ``factor=None`` it is computed here.
+    """
+    n = h_ff.shape[0]
+    if n <= DENSE_LIMIT or k >= n - 1:
+        dense = h_ff.toarray() if sp.issparse(h_ff) else np.asarray(h_ff)
+        # only the k lowest pairs (LAPACK dsyevr): 18× faster than the full numpy eigh on
+        # a 137-dof rod tangent on the loaded 2-core machine (0.03 s against 0.59 s)
+        m = min(max(k, 1), n)
+        w, v = sla.eigh(0.5 * (dense + dense.T), subset_by_index=[0, m - 1], driver="evr")
+        return w, v
+    if factor is None:
+        shifted = h_ff - sigma * sp.identity(n, format="csr") if sigma else h_ff
+        factor = factorize(shifted, linear_solver)
+    op = spla.LinearOperator((n, n), matvec=factor.solve, dtype=float)
+    v0 = np.random.default_rng(20231017).standard_normal(n)
+    w, v = spla.eigsh(h_ff, k=k, sigma=sigma, which="LM", OPinv=op, v0=v0, tol=1e-10)
+    order = np.argsort(w)
+    return w[order], v[:, order]
+
+
+def normalise_mode(mode: np.ndarray) -> np.ndarray:
+    """The mode scaled to max-norm 1 with its largest-magnitude entry positive, so that
+    '+mode' means the same direction however the eigensolver signed it."""
+    i = int(np.argmax(np.abs(mode)))
+    return mode / mode[i]
+
+
+@dataclass
+class Linearisation:
+    """The tangent of the state x, ready for predictors and stability tests.
+
+    h_ff, h_fc        blocks of d²E/dx² (free-free, free-clamped), N/mm.
+    factor            factorisation of h_ff (None when singular).
+    eigenvalues       lowest eigenvalues of h_ff found (ascending), N/mm; empty if not
+                      computed.
+    mode              eigenvector of the lowest one (normalise_mode), over free dofs.
+    """
+
+    x: np.ndarray
+    h_ff: sp.csr_matrix
+    h_fc: sp.csr_matrix
+    factor: Factor | None
+    eigenvalues: np.ndarray
+    mode: np.ndarray | None
+
+    @property
+    def min_eigenvalue(self) -> float:
+        return float(self.eigenvalues[0]) if self.eigenvalues.size else math.nan
+
+    @property
+    def stable(self) -> bool:
+        """Lowest eigenvalue > 0 (and a regular tangent). NaN (not computed) is stable."""
+        if self.factor is None:
+            return False
+        lam = self.min_eigenvalue
+        return not (lam <= 0.0)
+
+
+def linearise(
+    model,
+    x: np.ndarray,
+    blocks: FreeBlocks,
+    linear_solver: str = "auto",
+    eigen: bool = True,
+    k: int = 3,
+) -> Linearisation:
+    """Hessian of ``model`` at ``x``, its blocks, one factorisation and (if ``eigen``) the
+    lowest eigenpairs of H_ff."""
+    h_ff, h_fc = blocks.split(model.hessian(x))
+    try:
+        factor = factorize(h_ff, linear_solver)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError):
+        factor = None
+    values = np.empty(0)
+    mode = None
+    if eigen:
+        if factor is None:
+            # exactly singular H_ff (the critical point itself): shift slightly below zero
+            # so that the shifted matrix factorises; the eigenvalues are H_ff's own.
+            diag = np.abs(h_ff.diagonal())
+            sigma = -1e-8 * (float(diag.mean()) if diag.size else 1.0)
+            values, vectors = lowest_eigenpairs(h_ff, None, k, linear_solver, sigma=sigma)
+        else:
+            values, vectors = lowest_eigenpairs(h_ff, factor, k, linear_solver)
+        mode = normalise_mode(vectors[:, 0])
+    return Linearisation(np.array(x, copy=True), h_ff, h_fc, factor, values, mode)
+
+
+def classify_event(perversions_before: int, perversions_after: int) -> str:
+    """'injection' (0 → 1 perversion), 'absorption' (1 → 0), otherwise 'snap'."""
+    if (perversions_before, perversions_after) == (0, 1):
+        return "injection"
+    if (perversions_before, perversions_after) == (1, 0):
+        return "absorption"
+    return "snap"
+
+
+@dataclass
+class SnapOutcome:
+    """A stable equilibrium reached by descent from an unstable (or vanished) state.
+
+    x, result        the equilibrium and the last descent's solver result.
+    linearisation    its tangent (stable).
+    iterations       descent iterations in total (all signs and rounds tried).
+    sign             +1/−1: the side of the critical mode taken in the first round.
+    rounds           descents performed along successive critical modes (1 normally).
+    """
+
+    x: np.ndarray
+    result: NewtonResult
+    linearisation: Linearisation
+    iterations: int
+    sign: int
+    rounds: int
+
+
+def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, amplitude,
+                      max_amplitude):
+    """Follow the constrained minima x(ε) of E on mode·(x_f − x0_f) = sign·ε·|mode|², ε
+    doubling from ``amplitude``, while the energy falls; returns (E, x) of the lowest
+    one, or None when the first already fails to lower E(x0).
+
+    Along the family dE/dε = −μ|mode|² (μ the constraint's multiplier): it is left as
+    soon as μ ≤ 0 (E rises beyond). Each constrained solve starts from the secant
+    extrapolation of the last two minima (exact on the constraint), which follows the
+    curved family; a failed solve is retried with half the increment (4 times)."""
+    f = blocks.free
+    d = sign * mode
+    e_best = float(model.energy(x0))
+    best = None
+    x_prev, x, eps_prev, eps_cur = None, x0, 0.0, 0.0
+    eps = amplitude
+    halvings = 0
+    while eps <= max_amplitude:
+        y = x.copy()
+        if x_prev is None:
+            y[f] += (eps - eps_cur) * d
+        else:
+            y[f] += (eps - eps_cur) / (eps_cur - eps_prev) * (x[f] - x_prev[f])
+        res = constrained_minimum(model, y, x0, d, eps, controls, linear_solver, blocks)
+        if not res.converged:
+            if halvings >= 4:
+                break
+            halvings += 1
+            eps = 0.5 * (eps_cur + eps)
+            continue
+        if not res.energy < e_best:
+            break
+        best, e_best = res.x, res.energy
+        x_prev, x, eps_prev, eps_cur = x, res.x, eps_cur, eps
+        if res.multiplier <= 0:  # E rises beyond: the minimum along the mode is passed
+            break
+        eps = eps_cur + 2.0 * (eps_cur - eps_prev) if halvings else 2.0 * eps_cur
+    return None if best is None else (e_best, best)
+
+
+def snap_to_stable(
+    model,
+    x: np.ndarray,
+    mode: np.ndarray | None,
+    min_eigenvalue: float,
+    blocks: FreeBlocks,
+    controls: NewtonControls,
+    amplitude: float,
+    linear_solver: str = "auto",
+    max_rounds: int = 3,
+    max_amplitude: float | None = None,
+) -> SnapOutcome | None:
+    """Descend from the unstable or critical state ``x`` to a stable equilibrium.
+
+    1. Along the critical ``mode`` (max-norm 1): follow the minima of E constrained to a
+       growing mode amplitude ε = amplitude, 2·amplitude, … ≤ max_amplitude (default
+       1000·amplitude) while the energy falls (solver.newton.constrained_minimum), on
+       each side; a side is kept if its first step lowers E, both when they agree to
+       1e-10 (a symmetric bifurcation). Why constrained and not a straight move
+       x + ε·mode: on the clamped helix the critical mode is soft (λ ~ 1e-8 N/mm against
+       1e-4 for the next, measured on the 3-coil Kirchhoff rod) and a straight move meets
+       the stiff stretching modes at second order — the energy rises as ε⁴ beyond
+       ε ~ 1e-5 mm, so no finite perturbation along the straight line lowers it, and a
+       small one leaves the state inside the residual tolerance.
+    2. From there, the Levenberg–Marquardt descent (solver.newton.minimize_energy) to an
+       unconstrained minimum; the lower of the sides tried is kept (+ on a tie).
+    3. If that minimum is unstable (a degenerate saddle), repeat from it along its own
+       critical mode, up to ``max_rounds``.
+    Returns None when no stable equilibrium was found.
+    """
+    total = 0
+    first_sign = 0
+    x_cur = np.array(x, dtype=float, copy=True)
+    lam = min_eigenvalue
+    top = max_amplitude or 1000.0 * amplitude
+    for rounds in range(1, max_rounds + 1):
+        e0 = float(model.energy(x_cur))
+        starts = []
+        if mode is not None:
+            for sign in (1, -1):
+                relaxed = _relax_along_mode(model, x_cur, mode, sign, blocks, controls,
+                                            linear_solver, amplitude, top)
+                if relaxed is not None:
+                    starts.append((relaxed[0], sign, relaxed[1]))
+        if not starts:
+            starts = [(e0, 1, x_cur)]
+        starts.sort(key=lambda t: (t[0], -t[1]))
+        noise = 1e-10 * max(abs(e0), abs(starts[0][0]))
+        shift = 2.0 * max(-lam, 0.0) if math.isfinite(lam) else 0.0
+        best = None
+        for _e, sign, y in starts:
+            res = minimize_energy(model, y, controls, linear_solver, blocks, shift=shift)
+            total += res.iterations
+            if res.converged and (best is None or res.energy < best[1].energy - noise):
+                best = (sign, res)
+        if best is None:
+            return None
+        sign, res = best
+        if first_sign == 0:
+            first_sign = sign
+        lin = linearise(model, res.x, blocks, linear_solver, eigen=True)
+        if lin.stable:
+            return SnapOutcome(res.x, res, lin, total, first_sign, rounds)
+        x_cur, mode, lam = res.x, lin.mode, lin.min_eigenvalue
+    return None

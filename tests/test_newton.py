@@ -1,0 +1,212 @@
+"""Newton and the energy descent (solver/newton.py) on analytic models.
+
+The models (Chain, Column) live in tests/test_path.py, which documents them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from test_path import Chain, Column, column_exact
+
+from solver.newton import (
+    FreeBlocks,
+    NewtonControls,
+    minimize_energy,
+    newton_solve,
+    set_clamps,
+)
+
+TIGHT = NewtonControls(tolerance=1e-14, stagnation_ratio=0.0)
+
+
+def _chain():
+    return Chain(m=6, length=10.0, k=[1, 2, 1.5, 3, 1, 2], c=[0.5, 1, 0.7, 0.3, 1, 0.8])
+
+
+def test_quadratic_convergence():
+    """From the natural state to a stretch of 1.4 and half a turn: the residual falls
+    with order ≈ 2 once in the basin (r_{k+1} ≈ C r_k²). Order estimated as
+    log(r_{k+1}/r_k)/log(r_k/r_{k−1}) over the iterates above round-off (1e-12·‖g_c‖);
+    measured 1.83 and 2.13 on the last two, asserted > 1.7."""
+    m = _chain()
+    res = newton_solve(m, set_clamps(m, m.natural_state(), 1.5, 14.0), TIGHT, "superlu")
+    assert res.converged and res.backtracks == 0
+    r = np.array(res.residuals)
+    above = r[r > 1e-12 * res.reaction]
+    order = np.log(above[2:] / above[1:-1]) / np.log(above[1:-1] / above[:-2])
+    print(f"\nresiduals {np.array2string(r, precision=2)}\norders {np.round(order, 2)}")
+    assert np.all(order[-2:] > 1.7)
+    c = above[1:] / above[:-1] ** 2  # bounded constant of r_{k+1} ≤ C r_k² at the end
+    assert c[-1] < 1.0 and c[-2] < 1.0
+
+
+def test_tolerance_is_relative_to_the_reactions():
+    """Energies in other units (×1e6) converge in the same iterations to the same state:
+    the test ‖g_f‖ ≤ tol·‖g_c‖ has no absolute force in it."""
+
+    class Scaled(Chain):
+        def energy(self, x):
+            return 1e6 * super().energy(x)
+
+        def gradient(self, x):
+            return 1e6 * super().gradient(x)
+
+        def hessian(self, x):
+            return 1e6 * super().hessian(x)
+
+    kw = dict(m=6, length=10.0, k=[1, 2, 1.5, 3, 1, 2], c=[0.5, 1, 0.7, 0.3, 1, 0.8])
+    a, b = Chain(**kw), Scaled(**kw)
+    x0 = set_clamps(a, a.natural_state(), 1.3, 12.0)
+    ra = newton_solve(a, x0, NewtonControls(tolerance=1e-10), "superlu")
+    rb = newton_solve(b, x0, NewtonControls(tolerance=1e-10), "superlu")
+    assert ra.converged and rb.converged and ra.iterations == rb.iterations
+    # same state to the tolerance: 1e-10·‖g_c‖ over the stiffness ≈ 1 gives ≈ 1e-10 mm
+    assert np.max(np.abs(ra.x - rb.x)) < 1e-9
+
+
+class Barrier:
+    """One free dof u > 0 on a spring to the clamped point w, with a log barrier:
+    E = ½k(u − w)² − μ ln u (inf for u ≤ 0). Equilibrium: k u² − k w u − μ = 0."""
+
+    n_dofs = 2
+    clamped = np.array([1])
+
+    def __init__(self, k=1.0, mu=0.01):
+        self.k, self.mu = k, mu
+
+    def natural_state(self):
+        return np.array([1.0, 1.0])
+
+    def clamp_values(self, n, z):
+        return np.array([z])
+
+    def energy(self, x):
+        u, w = x
+        return math.inf if u <= 0 else 0.5 * self.k * (u - w) ** 2 - self.mu * math.log(u)
+
+    def gradient(self, x):
+        u, w = x
+        return np.array([self.k * (u - w) - self.mu / u, -self.k * (u - w)])
+
+    def hessian(self, x):
+        u, _ = x
+        return sp.csr_matrix(np.array([[self.k + self.mu / u**2, -self.k], [-self.k, self.k]]))
+
+    def exact(self, w):
+        return 0.5 * (w + math.sqrt(w * w + 4 * self.mu / self.k))
+
+
+def test_line_search_backtracks_over_inadmissible_states():
+    """Pulling the barrier model's spring end from w = 1 to w = −10: the full Newton step
+    lands at u ≈ −9.9 (E = inf); the line search backtracks and converges to the exact
+    root u = (w + sqrt(w² + 4μ/k))/2 ≈ 1e-3."""
+    m = Barrier()
+    x0 = set_clamps(m, m.natural_state(), 0.0, -10.0)
+    g, h = m.gradient(x0), m.hessian(x0).toarray()
+    assert x0[0] - g[0] / h[0, 0] < 0  # the premise: the undamped step is inadmissible
+    res = newton_solve(m, x0, NewtonControls(tolerance=1e-12, max_iterations=60), "superlu")
+    assert res.converged and res.backtracks > 0 and math.isfinite(res.energy)
+    # 1e-12 relative: the residual bound 1e-12·‖g_c‖ (≈ 0.01 N) over the stiffness
+    # k + μ/u² ≈ 1e4 N/mm is 1e-18 mm, so this is round-off
+    assert res.x[0] == pytest.approx(m.exact(-10.0), rel=1e-12)
+
+
+def test_nan_and_max_iterations_are_reported_not_raised():
+    class Poisoned(Chain):
+        def gradient(self, x):
+            g = super().gradient(x)
+            if x[self.m] > 11.0:  # a model that breaks beyond z = 11 mm
+                g[1] = math.nan
+            return g
+
+    m = Poisoned(m=4, length=10.0)
+    res = newton_solve(m, set_clamps(m, m.natural_state(), 1.0, 12.0), linear_solver="superlu")
+    assert not res.converged and res.reason == "nan" and res.iterations == 0
+    m = _chain()
+    res = newton_solve(m, set_clamps(m, m.natural_state(), 1.5, 14.0),
+                       NewtonControls(max_iterations=2), "superlu")
+    assert not res.converged and res.reason == "max_iterations" and res.iterations == 2
+
+
+def test_stagnation_at_a_noise_floor():
+    """A gradient with deterministic noise of 1e-9 N (an assembly round-off floor, like the
+    2.5e-8 N of the incompressible rod) cannot meet 1e-13 of the reactions (≈ 2 N): it is
+    accepted as 'stagnated' when within stagnation_ratio·tol·scale, and fails otherwise."""
+
+    class Noisy(Chain):
+        def gradient(self, x):
+            # sin of a huge argument: a different value for every last bit of x
+            return super().gradient(x) + 1e-9 * np.sin(1e16 * x + np.arange(x.size))
+
+    m = Noisy(m=6, length=10.0, k=[1, 2, 1.5, 3, 1, 2], c=[0.5, 1, 0.7, 0.3, 1, 0.8])
+    x0 = set_clamps(m, m.natural_state(), 1.5, 14.0)
+    ok = newton_solve(m, x0, NewtonControls(tolerance=1e-13, stagnation_ratio=1e5), "superlu")
+    assert ok.converged and ok.reason == "stagnated"
+    assert ok.residuals[-1] < 1e-8
+    strict = newton_solve(m, x0, NewtonControls(tolerance=1e-13, stagnation_ratio=0.0),
+                          "superlu")
+    assert not strict.converged and strict.reason in ("line_search", "max_iterations")
+
+
+def test_descent_leaves_a_saddle_that_newton_returns_to():
+    """The measurement behind minimize_energy's design: at w = 0.5 > w_c = 0.4 the
+    straight column is a saddle. From it, perturbed by 1e-3 rad along the buckling mode,
+    Newton with line search goes back to the saddle; the LM descent reaches the
+    buckled minimum θ(w) (exact, column_exact) in a handful of iterations."""
+    m = Column()
+    wc, keff, theta, _ = column_exact(m)
+    w = 0.5
+    saddle = np.array([0.0, keff * w / m.kc, w])  # straight branch: s = P/k_c
+    start = saddle + np.array([1e-3, 0.0, 0.0])
+    newton = newton_solve(m, start, NewtonControls(tolerance=1e-12), "superlu")
+    descent = minimize_energy(m, start, NewtonControls(tolerance=1e-12), "superlu",
+                              shift=2 * abs(4 * m.kr - 2 * m.l * keff * w))
+    print(f"\nNewton: θ = {newton.x[0]:.3g} after {newton.iterations} iterations; "
+          f"descent: θ = {descent.x[0]:.9f} (exact {theta(w):.9f}) after "
+          f"{descent.iterations} iterations")
+    assert newton.converged and abs(newton.x[0]) < 1e-9
+    assert descent.converged and descent.energy < m.energy(saddle)
+    # 1e-9 rad: residual tolerance 1e-12·‖g_c‖ (≈ 2 N) over the stiffness ≈ 1 N/rad
+    assert descent.x[0] == pytest.approx(theta(w), abs=1e-9)
+    assert descent.iterations <= 15
+
+
+def test_free_blocks_split_matches_fancy_indexing():
+    m = Chain(m=5, length=10.0, k=np.linspace(1, 2, 5), c=np.linspace(1, 2, 5))
+    blocks = FreeBlocks(m.n_dofs, m.clamped)
+    rng = np.random.default_rng(0)
+    for _ in range(2):  # the second call goes through the cached maps
+        x = m.natural_state() + 0.1 * rng.standard_normal(m.n_dofs)
+        h = m.hessian(x)
+        h_ff, h_fc = blocks.split(h)
+        f, c = blocks.free, blocks.clamped
+        assert np.array_equal(h_ff.toarray(), h.toarray()[np.ix_(f, f)])
+        assert np.array_equal(h_fc.toarray(), h.toarray()[np.ix_(f, c)])
+    # a different pattern (an explicit zero dropped) is detected and re-mapped
+    h2 = sp.csr_matrix(h.toarray() * (np.abs(h.toarray()) > 0.5))
+    h_ff, _ = blocks.split(h2)
+    assert np.array_equal(h_ff.toarray(), h2.toarray()[np.ix_(blocks.free, blocks.free)])
+
+
+def test_constrained_minimum_against_the_closed_form():
+    """The column with its hinge angle held at θ0 by the constraint e_θ·(x − 0) = θ0:
+    the axial spring relaxes to s = k_t(w − 2ℓ(1 − cos θ0))/(k_c + k_t) (series springs),
+    and the multiplier is the hinge moment μ = −∂E/∂θ, so that dE/dθ0 = −μ."""
+    from solver.newton import constrained_minimum
+
+    m = Column()
+    w, theta0 = 0.5, 0.2
+    x0 = np.array([0.0, 0.0, w])
+    d = np.array([1.0, 0.0])  # over the free dofs (θ, s)
+    res = constrained_minimum(m, x0, np.zeros(3), d, theta0,
+                              NewtonControls(tolerance=1e-12), "superlu")
+    s_exact = m.kt * (w - 2 * m.l * (1 - math.cos(theta0))) / (m.kc + m.kt)
+    x_exact = np.array([theta0, s_exact, w])
+    assert res.converged
+    # 1e-12: the problem is a quadratic in s once θ is fixed; round-off only
+    assert np.allclose(res.x, x_exact, atol=1e-12)
+    assert res.multiplier == pytest.approx(-m.gradient(x_exact)[0], rel=1e-10)

@@ -1,0 +1,587 @@
+"""The path follower (solver/path.py, solver/stability.py) on analytic test models.
+
+Models (all ClampedModels with loads from the clamp reactions, so that dE = 2πM dn + T dz):
+- Truss: a von Mises truss pulled down through a soft spring — a limit point (fold) with
+  a snap to the far stable branch; exact fold from E_yy = 0 in closed form.
+- Column: a two-link column with hinge spring, compressed through springs — a symmetric
+  pitchfork whose straight (unstable) branch continues; exact critical shortening and
+  buckled branch w(θ) in closed form.
+- Chain: an axial-torsional spring chain with a log barrier (E = inf for a
+  non-positive stretch); uniform stiffness has the exact uniform solution.
+Tolerances are stated where they are used, with why they are that size.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.optimize import brentq
+
+from helixfem.case import case_from_dict, default_case
+from solver.model import Chirality, Loads
+from solver.newton import FreeBlocks, NewtonControls
+from solver.path import (
+    PathControls,
+    PathError,
+    controls_from_case,
+    follow_path,
+    waypoints_from_case,
+)
+from solver.stability import classify_event, lowest_eigenpairs
+
+
+def _chir(alpha, perv=()):
+    return Chirality(alpha, tuple(perv), np.array([0.5]), np.array([1 if alpha > 0.5 else -1]))
+
+
+class Truss:
+    """Von Mises truss: apex (X, Y) on two axial springs from (±a, 0), pulled by a soft
+    vertical spring k_s towards the controlled point W = z. dofs [X, Y, W], W clamped."""
+
+    def __init__(self, a=1.0, h=0.5, kb=1.0, ks=0.1):
+        self.a, self.h, self.kb, self.ks = a, h, kb, ks
+        self.l0 = math.hypot(a, h)
+        self.n_dofs = 3
+        self.clamped = np.array([2])
+
+    def natural_state(self):
+        return np.array([0.0, self.h, self.h])
+
+    def clamp_values(self, n, z):
+        return np.array([z])
+
+    def _bars(self, x):
+        X, Y = x[0], x[1]
+        d = np.array([[X + self.a, Y], [X - self.a, Y]])
+        l = np.linalg.norm(d, axis=1)
+        return d, l
+
+    def energy(self, x):
+        _, length = self._bars(x)
+        bars = 0.5 * self.kb * np.sum((length - self.l0) ** 2)
+        return float(bars + 0.5 * self.ks * (x[1] - x[2]) ** 2)
+
+    def gradient(self, x):
+        d, l = self._bars(x)
+        f = self.kb * (l - self.l0) / l
+        g = np.zeros(3)
+        g[:2] = (f[:, None] * d).sum(0)
+        g[1] += self.ks * (x[1] - x[2])
+        g[2] = -self.ks * (x[1] - x[2])
+        return g
+
+    def hessian(self, x):
+        d, length = self._bars(x)
+        u = d / length[:, None]
+        uu = np.einsum("bi,bj->bij", u, u)  # per bar: axial stiffness + geometric part
+        bars = uu + ((length - self.l0) / length)[:, None, None] * (np.eye(2) - uu)
+        H = np.zeros((3, 3))
+        H[:2, :2] = self.kb * bars.sum(axis=0)
+        H[1, 1] += self.ks
+        H[1, 2] -= self.ks
+        H[2, 1] -= self.ks
+        H[2, 2] += self.ks
+        return sp.csr_matrix(H)
+
+    def loads(self, x, g):
+        return Loads(0.0, float(g[2]), 0.0, -float(g[2]))
+
+    def chirality(self, x):
+        return _chir(1.0 if x[1] > 0 else 0.0)
+
+
+class Column:
+    """Two rigid links (length l) with a hinge spring k_r, an axial spring k_c in the
+    column, compressed through a platen spring k_t by the controlled shortening W = z.
+    dofs [theta, s, W]; W clamped. Straight branch theta = 0 buckles at P = 2 k_r / l."""
+
+    def __init__(self, l=1.0, kr=1.0, kc=10.0, kt=10.0):
+        self.l, self.kr, self.kc, self.kt = l, kr, kc, kt
+        self.n_dofs = 3
+        self.clamped = np.array([2])
+
+    def natural_state(self):
+        return np.zeros(3)
+
+    def clamp_values(self, n, z):
+        return np.array([z])
+
+    def _gap(self, x):
+        th, s, w = x
+        return s + 2 * self.l * (1 - math.cos(th)) - w
+
+    def energy(self, x):
+        th, s, _ = x
+        springs = 0.5 * self.kc * s * s + 2 * self.kr * th * th
+        return float(springs + 0.5 * self.kt * self._gap(x) ** 2)
+
+    def gradient(self, x):
+        th, s, w = x
+        d = self._gap(x)
+        return np.array([4 * self.kr * th + self.kt * d * 2 * self.l * math.sin(th),
+                         self.kc * s + self.kt * d, -self.kt * d])
+
+    def hessian(self, x):
+        th, s, w = x
+        d = self._gap(x)
+        dth = 2 * self.l * math.sin(th)
+        H = np.zeros((3, 3))
+        H[0, 0] = 4 * self.kr + self.kt * (dth * dth + d * 2 * self.l * math.cos(th))
+        H[0, 1] = H[1, 0] = self.kt * dth
+        H[0, 2] = H[2, 0] = -self.kt * dth
+        H[1, 1] = self.kc + self.kt
+        H[1, 2] = H[2, 1] = -self.kt
+        H[2, 2] = self.kt
+        return sp.csr_matrix(H)
+
+    def loads(self, x, g):
+        return Loads(0.0, float(g[2]), 0.0, -float(g[2]))
+
+    def chirality(self, x):
+        return _chir(1.0)
+
+
+class Chain:
+    """Axial-torsional spring chain along z: nodes i = 0..m at heights u_i (mm) and
+    twist angles phi_i (rad). Segment energy, with stretch lam = du/l and twist rate
+    kap = dphi/l:  l*[k*((lam^2-1)/2 - ln lam) + c/2 * lam^2 * kap^2]  (inf for lam<=0).
+    Clamps: u_0 = 0, phi_0 = 0, u_m = z, phi_m = 2 pi (n - n0). dofs [u_0..u_m, phi_0..phi_m].
+    """
+
+    def __init__(self, m=6, length=10.0, n0=1.0, k=None, c=None):
+        self.m, self.n0 = m, n0
+        self.l = np.full(m, length / m)
+        self.k = np.ones(m) if k is None else np.asarray(k, float)
+        self.c = np.ones(m) if c is None else np.asarray(c, float)
+        self.n_dofs = 2 * (m + 1)
+        self.clamped = np.array([0, m, m + 1, 2 * m + 1])
+        self.length = length
+
+    def natural_state(self):
+        x = np.zeros(self.n_dofs)
+        x[: self.m + 1] = np.concatenate([[0.0], np.cumsum(self.l)])
+        return x
+
+    def clamp_values(self, n, z):
+        return np.array([0.0, z, 0.0, 2 * math.pi * (n - self.n0)])
+
+    def _strains(self, x):
+        u, p = x[: self.m + 1], x[self.m + 1:]
+        return np.diff(u) / self.l, np.diff(p) / self.l
+
+    def energy(self, x):
+        lam, kap = self._strains(x)
+        if not np.all(lam > 0):
+            return math.inf
+        e = self.l * (self.k * ((lam**2 - 1) / 2 - np.log(lam)) + 0.5 * self.c * lam**2 * kap**2)
+        return float(e.sum())
+
+    def gradient(self, x):
+        lam, kap = self._strains(x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dl = self.k * (lam - 1 / lam) + self.c * lam * kap**2   # d(e/l)/dlam
+        dk = self.c * lam**2 * kap
+        g = np.zeros(self.n_dofs)
+        m = self.m
+        # d lam / d u_{i+1} = 1/l ; energy is l * density, so dE/du = density'(lam)
+        np.add.at(g, np.arange(m), -dl)
+        np.add.at(g, np.arange(1, m + 1), dl)
+        np.add.at(g, m + 1 + np.arange(m), -dk)
+        np.add.at(g, m + 2 + np.arange(m), dk)
+        return g
+
+    def hessian(self, x):
+        lam, kap = self._strains(x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = (self.k * (1 + 1 / lam**2) + self.c * kap**2) / self.l
+        b = 2 * self.c * lam * kap / self.l
+        cc = self.c * lam**2 / self.l
+        m = self.m
+        i = np.arange(m)
+        dofs = np.stack([i, i + 1, m + 1 + i, m + 2 + i], axis=1)  # (m, 4)
+        sgn = np.array([-1.0, 1.0, -1.0, 1.0])
+        blk = np.zeros((m, 4, 4))
+        kk = np.stack([np.stack([a, b], 1), np.stack([b, cc], 1)], 1)  # (m, 2, 2)
+        for p in range(4):
+            for q in range(4):
+                blk[:, p, q] = sgn[p] * sgn[q] * kk[:, p // 2, q // 2]
+        rows = np.repeat(dofs, 4, axis=1).ravel()
+        cols = np.tile(dofs, (1, 4)).ravel()
+        return sp.csr_matrix((blk.ravel(), (rows, cols)), shape=(self.n_dofs, self.n_dofs))
+
+    def loads(self, x, g):
+        m = self.m
+        return Loads(float(g[2 * m + 1]), float(g[m]), float(g[m + 1]), float(g[0]))
+
+    def chirality(self, x):
+        return _chir(1.0)
+
+
+# --------------------------------------------------------------------------- exact solutions
+
+
+def truss_exact(m: Truss):
+    """Closed-form fold of the truss (X = 0): F(y) = 2k_b(ℓ − ℓ0)y/ℓ, E_yy = 0 at
+    ℓ_c³ = ℓ0 a² · 2k_b/(2k_b + k_s); returns (y_c, w_c) and branch solvers."""
+    a, l0, kb, ks = m.a, m.l0, m.kb, m.ks
+    lc = (l0 * a * a * 2 * kb / (2 * kb + ks)) ** (1 / 3)
+    yc = math.sqrt(lc * lc - a * a)
+
+    def force(y):
+        return 2 * kb * (math.hypot(a, y) - l0) * y / math.hypot(a, y)
+
+    wc = yc + force(yc) / ks
+
+    def upper(w):
+        return brentq(lambda y: force(y) + ks * (y - w), yc, 3 * m.h, xtol=1e-15)
+
+    def far(w):
+        return brentq(lambda y: force(y) + ks * (y - w), -3 * m.h, -yc, xtol=1e-15)
+
+    def energy(y, w):
+        return kb * (math.hypot(a, y) - l0) ** 2 + 0.5 * ks * (y - w) ** 2
+
+    return yc, wc, upper, far, energy
+
+
+def column_exact(m: Column):
+    """Critical shortening w_c = 2k_r/(ℓ k_eff) of the straight column and the buckled
+    branch θ(w) from w(θ) = s + 2ℓ(1 − cos θ) + k_c s/k_t, s = 2k_r θ/(ℓ k_c sin θ)."""
+    keff = m.kc * m.kt / (m.kc + m.kt)
+    wc = 2 * m.kr / (m.l * keff)
+
+    def s_of(th):
+        return 2 * m.kr * th / (m.l * m.kc * math.sin(th))
+
+    def w_of(th):
+        s = s_of(th)
+        return s + 2 * m.l * (1 - math.cos(th)) + m.kc * s / m.kt
+
+    def theta(w):
+        return brentq(lambda th: w_of(th) - w, 1e-9, 1.5, xtol=1e-15)
+
+    def energy_buckled(w):
+        th = theta(w)
+        return m.energy(np.array([th, s_of(th), w]))
+
+    return wc, keff, theta, energy_buckled
+
+
+def _run(model, waypoints, controls, **kw):
+    delivered = []
+    result = follow_path(model, waypoints, controls, on_step=delivered.append,
+                         linear_solver="superlu", **kw)
+    assert [r.step for r in delivered] == list(range(len(delivered)))
+    return result, delivered
+
+
+TRUSS_CONTROLS = PathControls(initial_step=0.05, min_step=1e-6, max_step=0.2,
+                              locate_tolerance=1e-4, z_scale=0.5)
+
+
+# --------------------------------------------------------------------------- the fold
+
+
+def test_truss_limit_point_snap():
+    m = Truss()
+    yc, wc, upper, far, energy = truss_exact(m)
+    result, recs = _run(m, [(0.0, m.h), (0.0, -1.5 * m.h)], TRUSS_CONTROLS)
+    assert result.completed and recs[-1].z == -1.5 * m.h
+    # only stable states are reported
+    assert all(r.min_eigenvalue > 0 for r in recs)
+    assert len(result.events) == 1
+    ev = result.events[0]
+    info = ev.event_info
+    assert ev.event == "snap" and info["kind"] == "fold"
+    # the fold is bracketed by the last stable state and the snap, within the bisection
+    # tolerance (locate_tolerance in z/z_scale units, times z_scale = h)
+    tol = TRUSS_CONTROLS.locate_tolerance * m.h
+    assert info["z_hi"] < wc <= info["z_lo"]
+    assert info["z_lo"] - info["z_hi"] <= tol * (1 + 1e-9)
+    before = recs[ev.step - 1]
+    assert before.z == info["z_lo"] == info["z_before"]
+    # every state is an equilibrium of the right branch. 1e-6: Newton's tolerance 1e-8
+    # on ‖g‖/‖g_c‖ (g_c ≈ 0.04 N) divided by the smallest stiffness met (≈ 2e-3 N/mm
+    # next to the fold) gives ≤ 2e-7 in Y.
+    for r in recs[1:]:
+        y_exact = upper(r.z) if r.step < ev.step else far(r.z)
+        assert abs(r.x[1] - y_exact) < 1e-6, (r.step, r.z, r.x[1], y_exact)
+        assert abs(r.x[0]) < 1e-12  # the symmetric mode X stays untouched
+    # energy released against the exact one at the fold: the measured value is taken
+    # between w_lo and w_hi, both within tol of w_c, so it differs by at most
+    # (|T_upper| + |T_far|)·tol (the loads are continuous on each branch) — here 6e-4
+    # relative.
+    released_exact = energy(yc, wc) - energy(far(wc), wc)
+    bound = (abs(info["tension_before"]) + abs(info["tension_after"])) * tol
+    print(f"\nfold at w_c = {wc:.9f}: bracket [{info['z_hi']:.9f}, {info['z_lo']:.9f}]; "
+          f"released {info['energy_released']:.9g} vs exact {released_exact:.9g} "
+          f"(bound {bound:.2g}); descent {info['descent_iterations']} iterations")
+    assert abs(info["energy_released"] - released_exact) <= bound
+    assert info["energy_after"] == pytest.approx(energy(far(ev.z), ev.z), abs=1e-12)
+    assert info["alpha_before"] == 1.0 and info["alpha_after"] == 0.0
+
+
+def test_jump_across_the_fold_is_caught():
+    """With big steps Newton can slide across the fold straight onto the far branch (a
+    snap without an event). The work–energy check turns that into a cut: with it off
+    (jump_tolerance = inf) the jump goes unnoticed — this test shows the check is needed."""
+    m = Truss()
+    _, wc, *_ = truss_exact(m)
+    big = PathControls(initial_step=0.2, min_step=1e-6, max_step=0.5, z_scale=m.h)
+    path = [(0.0, m.h), (0.0, -1.5 * m.h)]
+    checked, _ = _run(m, path, big)
+    blind, _ = _run(m, path, PathControls(**{**big.__dict__, "jump_tolerance": math.inf}))
+    assert len(checked.events) == 1 and abs(checked.events[0].z - wc) <= 1e-4 * m.h
+    assert blind.events == []  # the snap was silently taken in one step
+    jumps = [b for a, b in zip(blind.records, blind.records[1:], strict=False)
+             if a.x[1] > 0 > b.x[1]]
+    assert jumps and jumps[0].z < wc - 0.01
+
+
+# --------------------------------------------------------------------------- the pitchfork
+
+
+def test_pitchfork_symmetric_branch_not_followed():
+    m = Column()
+    wc, keff, theta, energy_buckled = column_exact(m)
+    controls = PathControls(initial_step=0.05, min_step=1e-6, max_step=0.1,
+                            locate_tolerance=1e-4)
+    result, recs = _run(m, [(0.0, 0.0), (0.0, 1.0)], controls)
+    assert result.completed
+    assert all(r.min_eigenvalue > 0 for r in recs)
+    assert len(result.events) == 1
+    ev = result.events[0]
+    info = ev.event_info
+    assert info["kind"] == "bifurcation" and info["min_eigenvalue_before"] < 0
+    assert info["z_lo"] <= wc < info["z_hi"] and info["z_hi"] - info["z_lo"] <= 1e-4 + 1e-15
+    for r in recs:
+        if r.step < ev.step:  # straight, below the critical shortening
+            assert r.x[0] == 0.0 and r.z <= wc
+        else:  # buckled; the unstable straight branch beyond w_c is never reported.
+            # 1e-6: residual tolerance 1e-8·T (T ≈ 2 N) over the smallest stiffness
+            # (1.5e-3 N/rad at the snap) bounds the error in θ by 1.3e-5 there; further
+            # on the stiffness is > 0.4, i.e. < 1e-7.
+            tol = 2e-5 if r.step == ev.step else 1e-6
+            assert r.x[0] > 0 and abs(r.x[0] - theta(r.z)) < tol, (r.z, r.x[0], theta(r.z))
+    # energy released = E(straight, w) − E(buckled, w) at the same w; both exact.
+    # 1e-11: the energies are quadratic in the residual error (≤ 1e-13 here).
+    exact = 0.5 * keff * ev.z**2 - energy_buckled(ev.z)
+    assert exact > 0
+    assert info["energy_released"] == pytest.approx(exact, abs=1e-11)
+
+
+# --------------------------------------------------------------------------- step control
+
+
+def test_failing_newton_cuts_and_fast_newton_grows():
+    """Non-uniform chain compressed to λ = 0.05 (stiffening log barrier) with only 3
+    Newton iterations allowed: big steps fail and are halved, easy ones grow by 1.5."""
+    m = Chain(m=6, length=10.0, k=[1, 3, 1, 2, 5, 1], c=[1, 0.5, 2, 1, 1, 0.3])
+    controls = PathControls(initial_step=0.1, min_step=1e-4, max_step=0.4, growth=1.5,
+                            cut=0.5, fast_iterations=2, z_scale=10.0, predictor="linear",
+                            newton=NewtonControls(max_iterations=3))
+    path = [(1.0, 10.0), (1.0, 0.5), (3.0, 0.5)]
+    result, recs = _run(m, path, controls)
+    assert result.completed
+    seg_len = [0.95, 2.0]  # normalised: |Δz|/10, |Δn|/1
+    cut = [r for r in recs[1:] if r.cuts > 0]
+    grown = [r for r in recs[1:] if r.cuts == 0 and r.iterations <= 2]
+    assert len(cut) >= 2 and len(grown) >= 4
+    for prev, r in zip(recs, recs[1:], strict=False):
+        landing = r.arc == seg_len[r.stage]
+        assert r.iterations <= 3
+        if r.cuts and not landing:  # each failure halved the step tried (exact in binary)
+            assert r.step_size == prev.next_step * 0.5**r.cuts
+        if r.cuts:  # no growth right after a cut
+            assert r.next_step == r.step_size
+        elif r.iterations <= 2:
+            assert r.next_step == min(prev.next_step * 1.5, 0.4)
+        else:
+            assert r.next_step == prev.next_step
+    assert max(r.step_size for r in recs) == 0.4
+
+
+def test_waypoints_are_hit_exactly():
+    m = Chain(m=4, length=10.0)
+    path = [(1.0, 10.0), (1.3, 12.0), (0.7, 11.0), (0.7, 9.0), (0.7000001, 9.0)]
+    controls = PathControls(initial_step=0.01, min_step=1e-5, max_step=0.07, z_scale=10.0)
+    result, recs = _run(m, path, controls)
+    ends = {}
+    for r in recs:
+        ends[r.stage] = r  # the last record of each stage
+    for stage in range(len(path) - 1):
+        assert (ends[stage].n, ends[stage].z) == path[stage + 1]
+    # nothing passes a waypoint: along each stage the arc grows monotonically
+    for a, b in zip(recs, recs[1:], strict=False):
+        assert (b.stage, b.arc) > (a.stage, a.arc)
+    # the uniform chain's equilibrium is the uniform state: M = cλ²κ, T = k(λ − 1/λ) + cλκ²
+    # with λ = z/L, κ = 2π(n − n0)/L (here k = c = 1); 1e-9 is far above round-off and
+    # far below any error of the state (Newton's tolerance is 1e-8 of the reactions).
+    for r in recs:
+        lam, kap = r.z / 10.0, 2 * math.pi * (r.n - 1.0) / 10.0
+        assert r.loads.torque == pytest.approx(lam**2 * kap, rel=1e-9, abs=1e-12)
+        assert r.loads.tension == pytest.approx(lam - 1 / lam + lam * kap**2, rel=1e-9,
+                                                abs=1e-12)
+
+
+def test_min_step_failure_is_clear_and_keeps_the_steps():
+    m = Chain(m=4, length=10.0)  # E = inf once z <= 0: the path cannot pass z = 0
+    controls = PathControls(initial_step=0.05, min_step=1e-3, max_step=0.1, z_scale=10.0)
+    delivered = []
+    with pytest.raises(PathError) as err:
+        follow_path(m, [(1.0, 10.0), (1.0, -2.0)], controls, on_step=delivered.append,
+                    linear_solver="superlu")
+    e = err.value
+    msg = str(e)
+    assert "min_step" in msg and "n = 1" in msg and f"z = {e.z:.8g} mm" in msg
+    assert delivered and e.result.records == delivered and e.result.last is delivered[-1]
+    assert 0 < delivered[-1].z < 0.5 and e.n == 1.0
+    assert e.z < delivered[-1].z
+
+
+def test_predictors_save_iterations():
+    """Measured: Newton iterations along the same path with fixed steps on the
+    non-uniform chain, for the three predictors. The quadratic one (tangent plus the
+    curvature fitted to the state before) must beat the linearised response, which must
+    beat none (old free dofs, new clamps)."""
+    m = Chain(m=8, length=10.0, k=np.linspace(1, 3, 8), c=np.linspace(0.5, 1.5, 8))
+    path = [(1.0, 10.0), (1.5, 14.0), (0.5, 12.0)]
+    totals = {}
+    for predictor in ("quadratic", "linear", "none"):
+        controls = PathControls(initial_step=0.02, min_step=1e-4, max_step=0.02, growth=1.0,
+                                z_scale=10.0, predictor=predictor)
+        _, recs = _run(m, path, controls)
+        totals[predictor] = sum(r.iterations for r in recs)
+    print(f"\nNewton iterations: {totals}")
+    assert totals["quadratic"] < 0.8 * totals["linear"] < 0.8 * 0.8 * totals["none"]
+
+
+# --------------------------------------------------------------------------- energy balance
+
+
+def test_energy_balance_along_a_smooth_path():
+    """∫(2πM dn + T dz) = ΔE with the trapezoidal rule over the reported states; its
+    error is O(h²), so halving the step divides it by ≈ 4 (measured: 4.01, 4.03, 4.00 for
+    h = 0.04 → 0.005). The bound is 1e-4 of the total work ∑(|2πM dn| + |T dz|) ≈ 2.36 N·mm
+    at h = 0.01, 3.6× the measured error 6.55e-5; a load off by a factor or a sign would
+    miss it by orders of magnitude."""
+    m = Chain(m=8, length=10.0, k=np.linspace(1, 3, 8), c=np.linspace(0.5, 1.5, 8))
+    path = [(1.0, 10.0), (1.3, 12.0), (0.6, 11.0), (0.6, 9.0)]
+    errors = []
+    for h in (0.02, 0.01):
+        controls = PathControls(initial_step=h, min_step=1e-4, max_step=h, growth=1.0,
+                                z_scale=10.0)
+        _, recs = _run(m, path, controls)
+        n = np.array([r.n for r in recs])
+        z = np.array([r.z for r in recs])
+        torque = np.array([r.loads.torque for r in recs])
+        tension = np.array([r.loads.tension for r in recs])
+        work = np.sum(0.5 * (torque[1:] + torque[:-1]) * 2 * math.pi * np.diff(n)
+                      + 0.5 * (tension[1:] + tension[:-1]) * np.diff(z))
+        total = np.sum(np.abs(0.5 * (torque[1:] + torque[:-1]) * 2 * math.pi * np.diff(n))
+                       + np.abs(0.5 * (tension[1:] + tension[:-1]) * np.diff(z)))
+        de = recs[-1].energy - recs[0].energy
+        errors.append(abs(work - de))
+        # the bottom mandrel carries the opposite loads at equilibrium: the energy is
+        # invariant under a common shift of all u (or all φ), so the sum of their
+        # gradients vanishes and |T + T_bottom| ≤ Σ|g_f| ≤ sqrt(n_f)·‖g_f‖.
+        for r in recs:
+            bound = math.sqrt(m.n_dofs - 4) * r.residual + 1e-15
+            assert abs(r.loads.tension_bottom + r.loads.tension) <= bound
+            assert abs(r.loads.torque_bottom + r.loads.torque) <= bound
+    ratio = errors[0] / errors[1]
+    print(f"\nenergy balance errors {errors[0]:.3g}, {errors[1]:.3g} (total work "
+          f"{total:.3g}), ratio {ratio:.2f}")
+    assert errors[1] <= 1e-4 * total
+    assert 3.5 < ratio < 4.5
+
+
+# --------------------------------------------------------------------------- resume, Ctrl-C
+
+
+@pytest.mark.parametrize("predictor", ["linear", "quadratic"])
+def test_resume_reproduces_the_run_bit_for_bit(predictor):
+    m = Truss()
+    controls = replace(TRUSS_CONTROLS, predictor=predictor)
+    _, full = _run(m, [(0.0, m.h), (0.0, -1.5 * m.h)], controls)
+    event_step = next(r.step for r in full if r.event)
+    # resume from a state inside the bisection (cuts > 0) and from one after the snap
+    for k in (next(r.step for r in full if r.cuts > 0 and not r.event), event_step + 1):
+        rest = []
+        follow_path(m, [(0.0, m.h), (0.0, -1.5 * m.h)], controls,
+                    on_step=rest.append, start=full[k], linear_solver="superlu")
+        assert len(rest) == len(full) - k - 1
+        for a, b in zip(full[k + 1:], rest, strict=True):
+            assert np.array_equal(a.x, b.x)
+            assert (a.step, a.stage, a.n, a.z, a.arc, a.energy, a.loads, a.iterations,
+                    a.min_eigenvalue, a.event, a.event_info, a.step_size, a.next_step,
+                    a.cuts) == (b.step, b.stage, b.n, b.z, b.arc, b.energy, b.loads,
+                                b.iterations, b.min_eigenvalue, b.event, b.event_info,
+                                b.step_size, b.next_step, b.cuts)
+
+
+def test_ctrl_c_propagates_after_the_step_is_delivered():
+    m = Chain(m=4, length=10.0)
+    controls = PathControls(initial_step=0.01, min_step=1e-4, max_step=0.01, z_scale=10.0)
+    written = []
+
+    def on_step(record):
+        if record.step == 3:
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C in the middle of "writing"
+        written.append(record.step)  # the write completes regardless
+
+    with pytest.raises(KeyboardInterrupt):
+        follow_path(m, [(1.0, 10.0), (1.0, 12.0)], controls, on_step=on_step,
+                    linear_solver="superlu")
+    assert written == [0, 1, 2, 3]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+# --------------------------------------------------------------------------- pieces
+
+
+def test_classify_event():
+    assert classify_event(0, 1) == "injection"
+    assert classify_event(1, 0) == "absorption"
+    assert classify_event(0, 0) == "snap" and classify_event(1, 2) == "snap"
+
+
+def test_lowest_eigenpairs_shift_invert_matches_dense():
+    """The sparse path (ARPACK shift-invert at 0 with a reused factor) against dense
+    eigh on a 298-dof chain tangent, and on the same tangent shifted to have exactly one
+    negative eigenvalue. 1e-9 relative: ARPACK's tol is 1e-10."""
+    m = Chain(m=150, length=10.0, k=np.linspace(1, 3, 150), c=np.linspace(0.5, 1.5, 150))
+    x = m.natural_state()
+    x[m.m + 1:] = np.linspace(0, 2.0, m.m + 1)
+    h_ff, _ = FreeBlocks(m.n_dofs, m.clamped).split(m.hessian(x))
+    exact = np.linalg.eigvalsh(h_ff.toarray())
+    values, vectors = lowest_eigenpairs(h_ff, None, 3, "superlu")
+    assert h_ff.shape[0] > 200  # the sparse branch
+    assert np.allclose(values, exact[:3], rtol=1e-9)
+    sigma = 0.5 * (exact[0] + exact[1])
+    shifted = (h_ff - sigma * sp.identity(h_ff.shape[0])).tocsr()
+    values, vectors = lowest_eigenpairs(shifted, None, 3, "superlu")
+    assert values[0] < 0 < values[1]
+    assert np.allclose(values, exact[:3] - sigma, rtol=1e-9)
+    residual = shifted @ vectors[:, 0] - values[0] * vectors[:, 0]
+    assert np.linalg.norm(residual) < 1e-8 * abs(values[0])
+
+
+def test_controls_and_waypoints_from_case():
+    case = default_case()
+    c = controls_from_case(case)
+    g = case.geometry
+    assert (c.n_scale, c.z_scale) == (abs(g.coils), g.length)
+    assert (c.initial_step, c.min_step, c.max_step) == (0.004, 1e-5, 0.02)
+    assert c.newton.tolerance == case.solver.tolerance and c.predictor == "linear"
+    assert controls_from_case(
+        case_from_dict({"solver": {"predictor": "quadratic"}})).predictor == "quadratic"
+    wp = waypoints_from_case(case)
+    assert wp[0] == (9.5, pytest.approx(g.z0))
+    assert wp[1] == (9.5, pytest.approx(0.82 * g.length)) and wp[2][0] == -9.5
