@@ -235,7 +235,7 @@ class SolverSpec:
     quadrature_order: int = _key(0, "Gauss order (0: the element's default)",
                                  check=lambda x: 0 <= x <= 10, allowed="an integer in [0, 10]")
     predictor: str = _key(
-        "linear",
+        "quadratic",
         "load-step predictor: linear (linearised response to the clamp increment) or "
         "quadratic (plus the curvature fitted to the previous state; a resumed run is "
         "bit-for-bit only if the checkpoint keeps that state)",
@@ -256,7 +256,9 @@ class OutputSpec:
 class RodSpec:
     """Resolution of the Kirchhoff clamped-rod model."""
 
-    elements_per_coil: int = _key(24, "rod elements per coil",
+    # 72: M and T within 0.2% of 96 el./coil on the paper's protocol (second order,
+    # benchmarks/rod_bench.py convergence); 24 is 3% off, 48 0.6%
+    elements_per_coil: int = _key(72, "rod elements per coil",
                                   check=lambda x: 2 <= x <= 2000,
                                   allowed="an integer in [2, 2000]")
     stretch_factor: float = _key(

@@ -99,7 +99,7 @@ class PathControls:
     max_step: float = 0.02
     growth: float = 1.5
     cut: float = 0.5
-    fast_iterations: int = 4
+    fast_iterations: int = 6
     locate_tolerance: float = 1e-4
     n_scale: float = 1.0
     z_scale: float = 1.0
@@ -398,7 +398,10 @@ def _predict(model, state: _State, stage: int, arc_new: float, n: float, z: floa
         n_hi, z_hi = segments.point(stage, state.arc + delta)
         n_lo, z_lo = segments.point(stage, max(state.arc - delta, 0.0))
         span = (state.arc + delta) - max(state.arc - delta, 0.0)
-        velocity = (model.clamp_values(n_hi, z_hi) - model.clamp_values(n_lo, z_lo)) / span
+        # clamp_values follows model.clamped; h_fc's columns follow blocks.clamped (sorted)
+        order = np.argsort(np.asarray(model.clamped), kind="stable")
+        velocity = (model.clamp_values(n_hi, z_hi)
+                    - model.clamp_values(n_lo, z_lo))[order] / span
         t = -np.asarray(solve(state.lin.h_fc @ velocity), dtype=float)
         q = (state.x_previous[f] - state.x[f] + h_p * t) / h_p**2
         y[f] = state.x[f] + h * t + h * h * q

@@ -87,6 +87,9 @@ def record_to_arrays(record: StepRecord, history_rows: int, frames: int) -> dict
     """A record as plain arrays for the checkpoint (no pickle)."""
     out = {k: getattr(record, k) for k in _RECORD_SCALARS}
     out["x"] = record.x
+    # the quadratic predictor's data: without them the resumed steps would differ
+    out["x_previous"] = record.x_previous if record.x_previous is not None else np.zeros(0)
+    out["arc_previous"] = record.arc_previous
     out["event"] = record.event
     out["event_info"] = json.dumps(record.event_info or {}, default=float)
     for k in ("torque", "tension", "torque_bottom", "tension_bottom"):
@@ -101,8 +104,10 @@ def record_from_arrays(ck: dict) -> StepRecord:
                     ("torque", "tension", "torque_bottom", "tension_bottom")))
     info = json.loads(ck["event_info"]) or None
     kwargs = {k: ck[k] for k in _RECORD_SCALARS}
+    x_prev = np.asarray(ck["x_previous"], dtype=float)
     return StepRecord(x=np.asarray(ck["x"], dtype=float), loads=loads, event=str(ck["event"]),
-                      event_info=info, **kwargs)
+                      event_info=info, x_previous=x_prev if x_prev.size else None,
+                      arc_previous=float(ck["arc_previous"]), **kwargs)
 
 
 # ---------------------------------------------------------------------------- solve
