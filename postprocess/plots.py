@@ -60,8 +60,17 @@ def plot_loads(case, tables: dict, out: Path) -> Path:
         ax_m.plot(x, t["torque"][rows], **STYLE[key])
         _mark_events(ax_t, t, rows, "tension", STYLE[key]["color"])
         _mark_events(ax_m, t, rows, "torque", STYLE[key]["color"])
-    for marker, label in EVENT_MARK.values():
-        ax_m.plot([], [], marker, color="gray", mfc="none", label=label)
+    present = {str(e) for t in tables.values() if t is not None
+               for e in t.get("event", []) if str(e)}
+    for kind, (marker, label) in EVENT_MARK.items():
+        if kind in present:
+            ax_m.plot([], [], marker, color="gray", mfc="none",
+                      label=f"{label} (state after it)")
+    if not g.straight:
+        from postprocess.summary import eq6_plateau_torque
+
+        m6 = eq6_plateau_torque(g, case.material, z_final)
+        ax_m.axhline(m6, color="C2", lw=1.0, ls="--", label=f"eq. (6) plateau, {m6:.3g} N·mm")
     ax_t.set_ylabel("tension T (N)")
     ax_m.set_ylabel("torque M (N·mm)")
     ax_m.set_xlabel("winding number n (turns)")
@@ -97,9 +106,17 @@ def plot_chirality(case, tables: dict, out: Path) -> Path:
         if "perversion" in t and np.isfinite(t["perversion"][rows]).any():
             ax_s.plot(t["n"][rows], t["perversion"][rows], ".", ms=3,
                       color=STYLE[key]["color"], label=STYLE[key]["label"])
+    ax_a.set_title(f"Handedness along the unwinding at z/L = {z_final / g.length:.3g}: α and "
+                   "the perversion (first one when there are several)", fontsize=10)
     ax_a.set_ylabel("α (fraction with natural handedness)")
     ax_a.set_ylim(-0.05, 1.05)
-    ax_s.set_ylabel("perversion position s/L")
+    fe = tables.get("fe")
+    if fe is not None and "event" in fe:
+        for i in unwinding_rows(fe, z_final):
+            if str(fe["event"][i]):
+                for ax in (ax_a, ax_s):
+                    ax.axvline(fe["n"][i], color=STYLE["fe"]["color"], lw=0.6, ls=":")
+    ax_s.set_ylabel("perversion position s/L\n(0: bottom clamp, 1: top clamp)")
     ax_s.set_ylim(-0.05, 1.05)
     ax_s.set_xlabel("winding number n (turns)")
     ax_s.invert_xaxis()
@@ -128,6 +145,8 @@ def plot_energy(case, tables: dict, out: Path) -> Path:
             _mark_events(ax, t, rows, "energy", STYLE[key]["color"])
     ax.set_xlabel("winding number n (turns)")
     ax.set_ylabel("stored energy E (N·mm = mJ)")
+    ax.set_title(f"Stored elastic energy along the unwinding at z/L = {z_final / g.length:.3g}"
+                 "  (▽ injection, △ absorption)", fontsize=10)
     ax.invert_xaxis()
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -151,36 +170,86 @@ def snap_points(table: dict, n0: float, length: float) -> list[tuple[str, float,
 
 
 def plot_phase_diagram(case, tables: dict, phase: dict | None, out: Path) -> Path:
-    """Biphasic boundaries with the FE's and the rod's injection and absorption points."""
+    """Biphasic boundaries with the FE's and the rod's injection and absorption points,
+    and the case's protocol path."""
     g = case.geometry
-    fig, ax = plt.subplots(figsize=(6.5, 5))
+    fig, ax = plt.subplots(figsize=(7, 6))
     if phase is not None:
         zl = phase["z_over_L"]
         ax.fill_betweenx(zl, phase["n_over_n0_lower"], phase["n_over_n0_upper"],
-                         color="C1", alpha=0.2, label="mixed state (+/−), biphasic")
-        ax.plot(phase["n_over_n0_upper"], zl, "r-", lw=1.5, label="biphasic boundary")
-        ax.plot(phase["n_over_n0_lower"], zl, "r-", lw=1.5)
+                         color="C1", alpha=0.2, label="mixed state (+/−), biphasic model")
+        ax.plot(phase["n_over_n0_upper"], zl, "-", color="0.25", lw=1.5,
+                label="biphasic boundaries (α → 1⁻ right, α → 0⁺ left)")
+        ax.plot(phase["n_over_n0_lower"], zl, "-", color="0.25", lw=1.5)
         if "n_over_n0_contact" in phase:
-            ax.plot(phase["n_over_n0_contact"], zl, "b-", lw=1.2, label="τ− = 0 (contact)")
-    ax.plot([1.0], [g.z0 / g.length], "ko", label="natural state")
+            ax.plot(phase["n_over_n0_contact"], zl, "b-", lw=1.2,
+                    label="τ− = 0: (−) coils in contact to its left")
+        ok = np.isfinite(phase["n_over_n0_upper"])
+        if ok.any():
+            k = int(np.flatnonzero(ok)[len(np.flatnonzero(ok)) // 3])
+            ax.text(0.5 * (phase["n_over_n0_upper"][k] + phase["n_over_n0_lower"][k]), zl[k],
+                    "(+/−)", ha="center", fontsize=11)
+        ax.text(0.93, 0.6, "(+)", ha="center", fontsize=11)
+        ax.text(-0.93, 0.6, "(−)", ha="center", fontsize=11)
+    path_pts = np.array(case.protocol.waypoints(g))
+    ax.plot(path_pts[:, 0] / g.coils, path_pts[:, 1], ":", color="0.4", lw=1.2,
+            label="protocol path of this case")
+    ax.plot([1.0], [g.z0 / g.length], "ko", label="natural state (n0, z0)")
     for key, marker in (("fe", "s"), ("rod", "o")):
         t = tables.get(key)
         if t is None:
             continue
         for kind, x, y in snap_points(t, g.coils, g.length):
             face = STYLE[key]["color"] if kind == "injection" else "none"
-            ax.plot(x, y, marker, ms=8, color=STYLE[key]["color"], mfc=face)
-        ax.plot([], [], marker, color=STYLE[key]["color"],
+            ax.plot(x, y, marker, ms=9, color=STYLE[key]["color"], mfc=face, mew=1.8)
+        ax.plot([], [], marker, color=STYLE[key]["color"], ms=8,
                 label=f"{STYLE[key]['label']}: injection (filled), absorption (open)")
     ax.axhline(g.z0 / g.length, color="gray", ls=":", lw=1)
-    ax.set_xlabel("n / n0")
-    ax.set_ylabel("z / L")
+    ax.set_xlabel("n / n0 (winding number over natural winding)")
+    ax.set_ylabel("z / L (height over arclength)")
     ax.set_xlim(-1.05, 1.05)
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2,
+              frameon=False)
+    ax.set_title(f"Phase diagram, z0/L = {g.z0 / g.length:.3f}, n0 = {g.coils:g}", fontsize=10)
     fig.tight_layout()
     path = out / "phase_diagram_models.png"
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def plot_traction_check(case, history: dict, out: Path) -> Path:
+    """Clamp loads of the FE from the residual reactions and from the traction integral
+    ∫ P·N dA over the top face, against the state index, and their relative difference
+    (the mesh-quality indicator), for the whole protocol."""
+    step = np.asarray(history["step"], dtype=float)
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
+    for ax, load, unit in ((axes[0], "torque", "M (N·mm)"), (axes[1], "tension", "T (N)")):
+        ax.plot(step, history[load], "-", color="C3", lw=1.6, label="residual reactions")
+        ax.plot(step, history[load + "_traction"], "--", color="k", lw=1.0,
+                label="traction ∫P·N dA, top face")
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        scale = np.nanmax(np.abs(history[load])) or 1.0
+        rel = (np.asarray(history[load + "_traction"]) - np.asarray(history[load])) / scale
+        axes[2].plot(step, 100 * rel, label=f"{unit.split()[0]}: (traction − reaction) / "
+                                            f"max|{unit.split()[0]}|")
+    for k in np.flatnonzero([bool(str(e)) for e in history.get("event", [])]):
+        for ax in axes:
+            ax.axvline(step[k], color="gray", lw=0.6, ls=":")
+    axes[2].axhline(1, color="r", lw=0.6, ls="--")
+    axes[2].axhline(-1, color="r", lw=0.6, ls="--")
+    axes[2].set_ylabel("difference (%)")
+    axes[2].set_xlabel("state (step of the protocol; dotted: snaps)")
+    axes[2].grid(alpha=0.3)
+    axes[2].legend(fontsize=8)
+    axes[0].set_title("FE clamp loads: reactions vs traction integral (mesh-quality "
+                      "indicator; dashed red: ±1 %)", fontsize=10)
+    fig.tight_layout()
+    path = out / "traction_check.png"
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path

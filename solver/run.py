@@ -143,6 +143,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     from helixfem.progress import ProgressBar
     from solver.frames import FrameWriter
     from solver.hyperelastic import FERod
+    from solver.tractions import clamp_traction_loads
 
     resuming = prepare_results(cdir, RESULT_FILES, resume, overwrite)
     rod_mesh = load_or_build_mesh(case, cdir, say)
@@ -185,6 +186,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         nonlocal rows
         chir = model.chirality(record.x)
         row = history_row(record, case.geometry.length, chir)
+        row.update(clamp_traction_loads(model, record.x))
         history.append(row)
         rows += 1
         every = case.output.vtu_every

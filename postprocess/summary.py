@@ -1,0 +1,201 @@
+"""Comparison quantities of a case: FE, Kirchhoff rod, biphasic model and eq. (6).
+
+From the tables a run left (history.csv, rod.csv, biphasic.csv as dicts of columns,
+postprocess.tables) along the unwinding at the final height z of the protocol:
+
+- plateau torque: the mean of M over the mixed-state rows (N·mm), and M at n = 0
+  (linear interpolation in n);
+- injection and absorption: the winding n (turns) of each snap and the jump of M across
+  it, M(after) − M(before) (N·mm; for the biphasic model M is continuous at its phase
+  boundaries, so its jump is 0 by construction and is reported as such);
+- tension at n = 0 (N);
+- eq. (6): M_plateau ≈ −B Γ z z0 sqrt(1 − (z0/L)²) / (R0 L²), signed by the chirality.
+
+The mixed state is, per model: ``state == 'mixed'`` (biphasic and rod tables), or for
+the FE history a row with one perversion or more (``perversions`` ≥ 1, else
+0 < α < 1). Functions are pure: tables in, plain dicts out (JSON-ready).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "eq6_plateau_torque",
+    "model_summary",
+    "case_summary",
+    "traction_check",
+    "unwinding_rows",
+    "write_summary",
+]
+
+
+def unwinding_rows(table: dict, z_final: float, rtol: float = 1e-6) -> np.ndarray:
+    """Indices of the rows at the final height z_final (mm), in file order."""
+    z = np.asarray(table["z"], dtype=float)
+    return np.flatnonzero(np.abs(z - z_final) <= rtol * max(abs(z_final), 1.0))
+
+
+def eq6_plateau_torque(geometry, material, z: float) -> float:
+    """The paper's eq. (6), N·mm: −χ B Γ z z0 sqrt(1 − (z0/L)²) / (R0 L²), with
+    B = E π d⁴/64 and Γ = 1/(1 + ν). Undefined (NaN) for the straight rod."""
+    if geometry.straight:
+        return math.nan
+    bending = material.youngs_modulus * geometry.second_moment
+    gamma = 1.0 / (1.0 + material.poisson_ratio)
+    u0 = geometry.z0 / geometry.length
+    return (-geometry.chirality * bending * gamma * z * geometry.z0 * math.sqrt(1 - u0 * u0)
+            / (geometry.radius * geometry.length**2))
+
+
+def _mixed_mask(table: dict, rows: np.ndarray) -> np.ndarray:
+    if "state" in table:
+        return np.array([str(s) == "mixed" for s in table["state"][rows]], dtype=bool)
+    if "perversions" in table:
+        p = np.asarray(table["perversions"], dtype=float)[rows]
+        return np.nan_to_num(p) >= 1
+    a = np.asarray(table.get("alpha", np.full(len(table["z"]), np.nan)), dtype=float)[rows]
+    return (a > 0) & (a < 1)
+
+
+def _at_n(table: dict, rows: np.ndarray, column: str, n_target: float) -> float:
+    """Column value at n = n_target by linear interpolation along the unwinding rows;
+    NaN when n_target is outside the rows' range. Rows are in path order (n falling)."""
+    if column not in table or rows.size == 0:
+        return math.nan
+    n = np.asarray(table["n"], dtype=float)[rows]
+    y = np.asarray(table[column], dtype=float)[rows]
+    ok = np.isfinite(n) & np.isfinite(y)
+    n, y = n[ok], y[ok]
+    if n.size == 0 or not (n.min() <= n_target <= n.max()):
+        return math.nan
+    order = np.argsort(n, kind="stable")
+    return float(np.interp(n_target, n[order], y[order]))
+
+
+def _events(table: dict, rows: np.ndarray, kind: str) -> list[int]:
+    ev = table.get("event")
+    if ev is None:
+        return []
+    return [int(i) for i in rows if str(ev[i]) == kind]
+
+
+def _snap(table: dict, rows: np.ndarray, kind: str, continuous: bool) -> dict:
+    """n of the first ``kind`` event along the unwinding, and the jump of M across it."""
+    hits = _events(table, rows, kind)
+    if not hits:
+        return {"n": None, "n_over_n0": None, "torque_jump": None, "torque_before": None,
+                "torque_after": None}
+    i = hits[0]
+    n = float(table["n"][i])
+    m_after = float(table["torque"][i])
+    if continuous:
+        m_before, jump = m_after, 0.0
+    else:
+        # the event row is the state after the snap; the row before it is the last stable
+        # state of the lost branch, one located step (≤ locate_tolerance) earlier
+        prev = rows[rows < i]
+        m_before = float(table["torque"][prev[-1]]) if prev.size else math.nan
+        jump = m_after - m_before
+    return {"n": n, "torque_jump": _none_if_nan(jump), "torque_before": _none_if_nan(m_before),
+            "torque_after": m_after}
+
+
+def _none_if_nan(v):
+    if v is None:
+        return None
+    v = float(v)
+    return None if not math.isfinite(v) else v
+
+
+def model_summary(table: dict | None, z_final: float, n0: float,
+                  continuous: bool = False) -> dict | None:
+    """The comparison quantities of one model's table along the unwinding at z_final.
+
+    continuous: the model's loads are continuous at its events (the biphasic model), so
+    the jumps are 0 by construction. Returns None when the table is missing or has no
+    rows at z_final.
+    """
+    if table is None or "n" not in table:
+        return None
+    rows = unwinding_rows(table, z_final)
+    if rows.size == 0:
+        return None
+    mixed = _mixed_mask(table, rows)
+    torque = np.asarray(table["torque"], dtype=float)[rows]
+    plateau = float(np.nanmean(torque[mixed])) if mixed.any() else math.nan
+    out = {
+        "rows": int(rows.size),
+        "n_range": [float(np.nanmin(table["n"][rows])), float(np.nanmax(table["n"][rows]))],
+        "mixed_rows": int(mixed.sum()),
+        "plateau_torque_mean": _none_if_nan(plateau),
+        "plateau_torque_spread": _none_if_nan(float(np.nanstd(torque[mixed]))
+                                              if mixed.any() else math.nan),
+        "torque_at_n0": _none_if_nan(_at_n(table, rows, "torque", 0.0)),
+        "tension_at_n0": _none_if_nan(_at_n(table, rows, "tension", 0.0)),
+        "injection": _snap(table, rows, "injection", continuous),
+        "absorption": _snap(table, rows, "absorption", continuous),
+    }
+    for key in ("injection", "absorption"):
+        n = out[key]["n"]
+        out[key]["n_over_n0"] = None if n is None else n / n0
+    return out
+
+
+def traction_check(history: dict | None, z_final: float | None = None) -> dict | None:
+    """The mesh-quality indicator: relative difference between the clamp loads from the
+    P·N traction integral and from the residual reactions, over the history rows (or
+    only the unwinding rows when z_final is given). Relative to max(|reaction|) over the
+    rows, so that states where a load crosses zero do not blow the ratio up."""
+    if history is None or "torque_traction" not in history:
+        return None
+    rows = (np.arange(len(history["n"])) if z_final is None
+            else unwinding_rows(history, z_final))
+    out = {}
+    for load in ("torque", "tension"):
+        r = np.asarray(history[load], dtype=float)[rows]
+        t = np.asarray(history[load + "_traction"], dtype=float)[rows]
+        ok = np.isfinite(r) & np.isfinite(t)
+        if not ok.any():
+            return None
+        scale = float(np.max(np.abs(r[ok])))
+        d = np.abs(t[ok] - r[ok]) / scale if scale > 0 else np.zeros(ok.sum())
+        out[load] = {"max_relative_difference": float(d.max()),
+                     "median_relative_difference": float(np.median(d)),
+                     "scale": scale, "rows": int(ok.sum())}
+    return out
+
+
+def case_summary(case, tables: dict) -> dict:
+    """All comparison quantities of a case. ``tables``: {'fe': history, 'rod': rod table,
+    'biphasic': biphasic table} (any may be None)."""
+    g = case.geometry
+    z_final = case.protocol.waypoints(g)[-1][1] * g.length
+    out = {
+        "z": z_final,
+        "z_over_L": z_final / g.length,
+        "n0": g.coils,
+        "models": {
+            "fe": model_summary(tables.get("fe"), z_final, g.coils),
+            "rod": model_summary(tables.get("rod"), z_final, g.coils),
+            "biphasic": model_summary(tables.get("biphasic"), z_final, g.coils,
+                                      continuous=True),
+            "eq6": {"plateau_torque_mean": _none_if_nan(
+                eq6_plateau_torque(g, case.material, z_final))},
+        },
+        "traction_check": traction_check(tables.get("fe")),
+    }
+    return out
+
+
+def write_summary(summary: dict, path: str | Path) -> Path:
+    """results/summary.json (atomic replace)."""
+    from solver.output import atomic_write_text
+
+    path = Path(path)
+    atomic_write_text(path, json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    return path

@@ -1,0 +1,86 @@
+"""Comparison quantities (postprocess/summary.py) on tables whose answers are known."""
+
+import math
+
+import numpy as np
+import pytest
+
+from helixfem.case import default_case
+from postprocess.summary import case_summary, eq6_plateau_torque, model_summary, traction_check
+
+
+def _unwinding_table(with_jumps: bool):
+    """n from 9.5 to −9.5 at z = 100; M = 0.1 n outside the mixed state, a flat −0.05 on
+    it (n in [5, −6]); snaps at n = 5 (injection) and −6 (absorption)."""
+    n = np.linspace(9.5, -9.5, 191)
+    mixed = (n <= 5.0 + 1e-9) & (n >= -6.0 - 1e-9)
+    torque = np.where(mixed, -0.05, 0.1 * n)
+    if not with_jumps:
+        torque = np.where(mixed, -0.05, torque)
+    event = np.array([""] * n.size, dtype=object)
+    i_inj = int(np.argmin(np.abs(n - 5.0)))
+    i_abs = int(np.flatnonzero(n < -6.0 - 1e-9)[0])  # first row after the mixed state
+    event[i_inj], event[i_abs] = "injection", "absorption"
+    return {
+        "n": n, "z": np.full(n.size, 100.0), "torque": torque, "tension": 0.2 + 0.01 * n,
+        "state": np.where(mixed, "mixed", "+"), "event": event,
+    }, i_inj, i_abs
+
+
+def test_model_summary_recovers_plateau_snaps_and_n0_values():
+    t, i_inj, i_abs = _unwinding_table(True)
+    s = model_summary(t, 100.0, 9.5)
+    assert s["plateau_torque_mean"] == pytest.approx(-0.05, abs=1e-15)
+    assert s["torque_at_n0"] == pytest.approx(-0.05, abs=1e-15)
+    assert s["tension_at_n0"] == pytest.approx(0.2, abs=1e-12)
+    assert s["injection"]["n"] == pytest.approx(t["n"][i_inj])
+    assert s["injection"]["n_over_n0"] == pytest.approx(t["n"][i_inj] / 9.5)
+    # jump = M after − M before, the row before being outside the mixed state
+    assert s["injection"]["torque_jump"] == pytest.approx(-0.05 - 0.1 * t["n"][i_inj - 1])
+    assert s["absorption"]["torque_jump"] == pytest.approx(0.1 * t["n"][i_abs] + 0.05)
+    # the biphasic convention: loads continuous at the boundaries, the jump is 0
+    c = model_summary(t, 100.0, 9.5, continuous=True)
+    assert c["injection"]["torque_jump"] == 0.0
+
+
+def test_rows_of_other_heights_and_missing_models_are_left_out():
+    t, _, _ = _unwinding_table(True)
+    stretch = {k: np.concatenate([v[:1], v]) for k, v in t.items()}
+    stretch["z"][0] = 20.0  # a stretch-stage row: not part of the unwinding
+    stretch["torque"][0] = 1e6
+    assert model_summary(stretch, 100.0, 9.5)["rows"] == t["n"].size
+    assert model_summary(None, 100.0, 9.5) is None
+    assert model_summary(t, 50.0, 9.5) is None
+
+
+def test_fe_mixed_state_is_the_rows_with_a_perversion():
+    t, _, _ = _unwinding_table(True)
+    fe = {k: v for k, v in t.items() if k != "state"}
+    fe["perversions"] = (t["state"] == "mixed").astype(float)
+    assert model_summary(fe, 100.0, 9.5)["plateau_torque_mean"] == pytest.approx(-0.05)
+
+
+def test_eq6_matches_the_biphasic_module():
+    # two independent codings of the paper's eq. (6)
+    from kirchhoff.biphasic import BiphasicRod, plateau_torque_eq6
+
+    case = default_case()
+    z = 0.82 * case.geometry.length
+    ours = eq6_plateau_torque(case.geometry, case.material, z)
+    theirs = float(plateau_torque_eq6(BiphasicRod.from_case(case), z))
+    assert ours == pytest.approx(theirs, rel=1e-12)
+    assert ours < 0  # the paper: the plateau torque is negative for n0 > 0
+    summary = case_summary(case, {})
+    assert summary["models"]["eq6"]["plateau_torque_mean"] == pytest.approx(ours)
+    assert summary["models"]["fe"] is None
+
+
+def test_traction_check_is_relative_to_the_largest_load():
+    h = {"n": np.arange(4.0), "z": np.ones(4), "torque": np.array([0.0, 1.0, -2.0, 0.5]),
+         "torque_traction": np.array([0.01, 1.0, -2.04, 0.5]),
+         "tension": np.ones(4), "tension_traction": np.ones(4) * 1.001}
+    c = traction_check(h)
+    assert c["torque"]["max_relative_difference"] == pytest.approx(0.02)
+    assert c["tension"]["max_relative_difference"] == pytest.approx(0.001)
+    assert traction_check({"n": np.arange(2.0), "torque": np.ones(2)}) is None
+    assert math.isfinite(c["torque"]["median_relative_difference"])

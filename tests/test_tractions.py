@@ -1,0 +1,124 @@
+"""Clamp loads from the P·N traction integral (solver/tractions.py).
+
+Checked against: a homogeneous deformation (the traction is the closed-form P·N and the
+moment follows from the face's centroid), the exact finite torsion of an incompressible
+neo-Hookean cylinder, and the residual reactions on a helix under mesh refinement.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from helixfem.case import case_from_dict
+from mesh.helix import build_rod_mesh
+from solver.hyperelastic import FERod
+from solver.path import PathControls, follow_path
+from solver.tractions import clamp_faces, clamp_traction_loads, face_loads, section_faces
+
+
+def _model(geometry, mesh):
+    case = case_from_dict({"geometry": geometry, "mesh": mesh})
+    rod_mesh = build_rod_mesh(case.geometry, case.mesh)
+    return case, rod_mesh, FERod(rod_mesh, case.geometry, case.material)
+
+
+CYLINDER = {"radius": 0.0, "pitch": 4.0, "thickness": 1.7, "coils": 1.0}
+COARSE = {"core_divisions": 1, "ring_divisions": 1, "elements_per_coil": 2}
+
+
+def _neo_hookean_P(F, mu, kappa):
+    """P of the mixed energy for a homogeneous F, where the condensed pressure is exactly
+    K (J − 1): μ J^{-2/3} (F − I1/3 F⁻ᵀ) + K (J − 1) J F⁻ᵀ (written out independently)."""
+    J = np.linalg.det(F)
+    FiT = np.linalg.inv(F).T
+    return mu * J ** (-2 / 3) * (F - np.trace(F.T @ F) / 3 * FiT) + kappa * (J - 1) * J * FiT
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_homogeneous_deformation_gives_the_closed_form_loads(order):
+    case, rod_mesh, model = _model(CYLINDER, {**COARSE, "order": order})
+    F = np.array([[1.0, 0.02, 0.05], [0.01, 0.98, -0.04], [0.0, 0.03, 1.1]])
+    x = (rod_mesh.points @ F.T - rod_mesh.points).ravel()
+    loads = clamp_traction_loads(model, x)
+    P = _neo_hookean_P(F, case.material.shear_modulus, case.material.bulk_modulus)
+    # the straight prism's face area from its volume (independent of the face quadrature)
+    area = model.assembly.volume / case.geometry.length
+    t_top = P @ np.array([0.0, 0.0, 1.0]) * area  # uniform traction × area, N
+    # ∫ x dA = F ∫ X dA = F (0, 0, L) A on the top face, 0 on the bottom face
+    fx = F @ np.array([0.0, 0.0, case.geometry.length])
+    m_top = fx[0] * t_top[1] - fx[1] * t_top[0]
+    # round-off only: the integrands are polynomials the face rule integrates exactly
+    assert loads["tension_traction"] == pytest.approx(t_top[2], rel=1e-10)
+    assert loads["tension_traction_bottom"] == pytest.approx(-t_top[2], rel=1e-10)
+    assert loads["torque_traction"] == pytest.approx(m_top, rel=1e-9)
+    assert abs(loads["torque_traction_bottom"]) < 1e-10 * abs(m_top)
+
+
+def test_face_area_vectors_are_outward_and_cover_the_section():
+    # helix: the end faces are normal to the tangent, which points out of the top face
+    case, rod_mesh, _ = _model({"coils": 1.0}, {**COARSE, "elements_per_coil": 12})
+    g = case.geometry
+    tangent = np.array([0.0, g.radius, g.c]) / math.hypot(g.radius, g.c)  # θ = 0 and 2π
+    for group, sign in (("bottom", -1.0), ("top", 1.0)):
+        faces = clamp_faces(rod_mesh, group)
+        total = faces.area.sum(axis=(0, 1))
+        # a plane face: |Σ N dA| equals the area; 1.5 %: the 5-element O-grid's
+        # quadratic arcs cut off about 1.2 % of the circle π d²/4
+        assert np.linalg.norm(total) == pytest.approx(faces.reference_area, rel=1e-12)
+        assert total / np.linalg.norm(total) == pytest.approx(sign * tangent, abs=1e-12)
+        assert faces.reference_area == pytest.approx(g.area, rel=0.015)
+
+
+def _follow(model, geometry, path, h):
+    ctl = PathControls(initial_step=h, max_step=h, min_step=1e-5, n_scale=1.0,
+                       z_scale=geometry.length)
+    return follow_path(model, path, ctl, stability=False, linear_solver="superlu").last
+
+
+def test_finite_torsion_of_a_cylinder_matches_the_exact_solution():
+    # Incompressible neo-Hookean cylinder twisted by ψ per length at fixed length:
+    # τ_θz = μ ψ r, so M = μ ψ ∫ r² dA and N = −μ ψ² ∫ r² dA / 2 (Poynting effect;
+    # Rivlin's exact solution). ∫ r² dA is taken on the mesh's own face so that the
+    # 2 % polar-moment deficit of the coarse section is not counted as an error.
+    case, rod_mesh, model = _model(CYLINDER, COARSE)
+    g = case.geometry
+    dn = 0.05  # turns over L = 4 mm: surface shear ψ d/2 = 0.067
+    record = _follow(model, g, [(1.0, g.z0), (1.0 + dn, g.z0)], h=0.02)
+    faces = clamp_faces(rod_mesh, "top")
+    xq = np.einsum("fqa,fai->fqi", faces.phi, rod_mesh.points[rod_mesh.cells[faces.elements]])
+    polar = float((np.linalg.norm(faces.area, axis=-1) * (xq[..., 0] ** 2 + xq[..., 1] ** 2))
+                  .sum())
+    psi = 2 * math.pi * dn / g.length
+    mu = case.material.shear_modulus
+    m_exact, n_exact = mu * psi * polar, -0.5 * mu * psi**2 * polar
+    loads = clamp_traction_loads(model, record.x)
+    # measured: traction 0.2 % (M) and 0.4 % (T) off on this 10-element mesh, the
+    # reactions 0.03 % and 0.1 %; K = 2000 μ instead of ∞ contributes ~1e-4
+    assert loads["torque_traction"] == pytest.approx(m_exact, rel=0.01)
+    assert loads["tension_traction"] == pytest.approx(n_exact, rel=0.01)
+    assert record.loads.torque == pytest.approx(m_exact, rel=0.003)
+    assert record.loads.tension == pytest.approx(n_exact, rel=0.005)
+    assert loads["torque_traction_bottom"] == pytest.approx(-loads["torque_traction"], rel=0.01)
+
+
+def test_traction_approaches_the_reactions_under_refinement_on_a_helix():
+    # A 1-coil helix unwound by 0.01 turn. The axial loads are small resultants of much
+    # larger bending stresses (T ≈ 7e-5 N against ∫|σ| dA ≈ 2e-2 N), so the pointwise
+    # traction is a sensitive measure of the stress error; the reactions are
+    # variationally consistent and hardly move with the mesh (measured: 1 % apart).
+    diffs, reactions = [], []
+    for epc in (12, 24):
+        case, rod_mesh, model = _model({"coils": 1.0}, {**COARSE, "elements_per_coil": epc})
+        g = case.geometry
+        record = _follow(model, g, [(1.0, g.z0), (0.99, g.z0)], h=0.1)
+        loads = clamp_traction_loads(model, record.x)
+        diffs.append(abs(loads["torque_traction"] / record.loads.torque - 1))
+        reactions.append(record.loads.torque)
+        # an interior section carries the same load (traction-free lateral surface), up
+        # to the same discretisation error
+        m_mid, _ = face_loads(model, section_faces(rod_mesh, 0.5 * g.length), record.x)
+        assert m_mid == pytest.approx(record.loads.torque, rel=2.0 * max(diffs[-1], 0.2))
+    assert reactions[1] == pytest.approx(reactions[0], rel=0.02)
+    # measured 1.30 → 0.22 (about second order in the axial element length)
+    assert diffs[1] < 0.35 * diffs[0]
