@@ -7,11 +7,13 @@ the lower ones (case → mesh → solver → postprocess).
 from __future__ import annotations
 
 import datetime as _dt
+import time
 from collections.abc import Callable
 from pathlib import Path
 
 from helixfem.case import CaseError
 from helixfem.casedir import CaseDir, ensure_dir, open_case
+from helixfem.provenance import record_stage
 
 Say = Callable[[str], None]
 
@@ -40,11 +42,13 @@ def mesh_stage(case_path, overwrite: bool = False, say: Say = print):
             f"'{cdir.mesh}' does not match case.toml and results were computed on it: "
             "pass --overwrite to re-mesh (and then solve with --overwrite)"
         )
+    t0 = time.monotonic()
     rod_mesh = build_rod_mesh(case.geometry, case.mesh)
     ensure_dir(cdir.mesh)
     write_mesh(rod_mesh, cdir.mesh, case.geometry, case.mesh)
     summary = mesh_summary(rod_mesh, case.geometry)
     say(format_mesh_summary(summary, cdir.mesh))
+    record_stage(cdir.run_json, case, "mesh", dict(summary, wall_time=time.monotonic() - t0))
     return rod_mesh, summary
 
 
@@ -71,9 +75,18 @@ def format_mesh_summary(summary: dict, where: Path) -> str:
 def solve_stage(case_path, resume: bool = False, overwrite: bool = False, say: Say = print) -> int:
     """Run the 3D FE solver along the case's protocol (solver.run.solve_case)."""
     cdir, case = open_case(case_path)
+    import json
+
     from solver.run import solve_case
 
-    return solve_case(case, cdir, resume=resume, overwrite=overwrite, say=say)
+    try:
+        code = solve_case(case, cdir, resume=resume, overwrite=overwrite, say=say)
+    finally:
+        solve_json = cdir.results / "solve.json"
+        if solve_json.exists():
+            info = json.loads(solve_json.read_text(encoding="utf-8"))
+            record_stage(cdir.run_json, case, "solve", info)
+    return code
 
 
 # ---------------------------------------------------------------------------- kirchhoff
@@ -82,6 +95,7 @@ def solve_stage(case_path, resume: bool = False, overwrite: bool = False, say: S
 def kirchhoff_stage(case_path, overwrite: bool = False, say: Say = print) -> list[Path]:
     """Biphasic model and Kirchhoff clamped rod along the case's protocol, with plots."""
     cdir, case = open_case(case_path)
+    t0 = time.monotonic()
     from kirchhoff.biphasic import write_biphasic_results
     from postprocess.biphasic_plots import plot_biphasic
 
@@ -101,6 +115,8 @@ def kirchhoff_stage(case_path, overwrite: bool = False, say: Say = print) -> lis
         written += write_rod_results(case, cdir.results)
     for p in written:
         say(f"kirchhoff: wrote {p}")
+    record_stage(cdir.run_json, case, "kirchhoff",
+                 {"wall_time": time.monotonic() - t0, "files": [str(p) for p in written]})
     return written
 
 
@@ -111,9 +127,12 @@ def post_stage(case_path, say: Say = print) -> list[Path]:
     cdir, case = open_case(case_path)
     from postprocess.report import postprocess_case
 
+    t0 = time.monotonic()
     written = postprocess_case(case, cdir)
     for p in written:
         say(f"post: wrote {p}")
+    record_stage(cdir.run_json, case, "post",
+                 {"wall_time": time.monotonic() - t0, "files": [str(p) for p in written]})
     return written
 
 

@@ -112,8 +112,12 @@ def _dask_client(scheduler: str | None, workers: int, say: Say):
             dashboard = ":0"
         except ImportError:
             dashboard = None
+        # memory_limit=0: no memory-based pausing or killing of workers. One FE variant of
+        # the paper's rod on a fine mesh may need more than a worker's share of the RAM
+        # (dask's default), and a worker killed there would only repeat the same solve.
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=dashboard, silence_logs=logging.ERROR)
+                               dashboard_address=dashboard, silence_logs=logging.ERROR,
+                               memory_limit=0)
         client = Client(cluster)
         link = f", dashboard {client.dashboard_link}" if dashboard else ""
         say(f"sweep: LocalCluster with {workers} worker process(es){link}")
@@ -168,7 +172,8 @@ def sweep_rows(sweep: Sweep, results: dict[str, dict], finished: dict[str, dict]
         row.update(v.values)
         if v.trajectory:
             for k in TRAJECTORY_KEYS:
-                row.setdefault(f"trajectory.{k}", v.trajectory[k])
+                if k in v.trajectory:
+                    row.setdefault(f"trajectory.{k}", v.trajectory[k])
         if v.name in finished:
             m = finished[v.name]
             status, error, summary, seconds = "skipped", "", m.get("summary", {}), m.get(
@@ -244,7 +249,8 @@ def write_sweep_outputs(sweep: Sweep, rows: list[dict], say: Say = print) -> lis
                                 "_torque_end", "_tension_end", "_z_vanish_over_L",
                                 "_z_vanish_bracket", "boundary_z_over_L", "_minus_boundary",
                                 "mesh_dofs"))]
-    md = [f"# Sweep {sweep.file.name}", "", sweep.description, "",
+    main = [c for c in main if c in first or any(_short(r.get(c)) for r in rows)]
+    md = [f"# Sweep {sweep.file.name}", "", *([sweep.description, ""] if sweep.description else []),
           "| " + " | ".join(main) + " |", "|" + "---|" * len(main)]
     md += ["| " + " | ".join(_short(r.get(c)) for c in main) + " |" for r in rows]
     errors = [r for r in rows if r["status"] == "failed"]

@@ -19,7 +19,9 @@ vertical trajectories in the (n, z) plane (Fig. 1(b)): ``trajectory.n_over_n0``,
 ``trajectory.z_start`` and ``trajectory.z_end`` (heights as z/L). When they are given, the
 variant's path is [[n0, z_start], [n, z_start], [n, z_end]] with n = n_over_n0·n0: stretch
 at n0, unwind at z_start into the mixed state, then raise z at fixed n until the
-perversion has gone.
+perversion has gone. With ``trajectory.n_via_over_n0`` the unwinding first goes on to
+n_via = n_via_over_n0·n0 and winds back to n: a rod with a nucleation barrier (the
+Kirchhoff rod, the FE rod) may still be a metastable (+) helix at n, not yet mixed.
 
 Everything here is checked before anything runs: bad input raises CaseError naming the
 sweep file, the key and what is allowed.
@@ -56,7 +58,10 @@ TRAJECTORY_KEYS = {
     "n_over_n0": "winding n/n0 of the vertical segment",
     "z_start": "z/L at which the rod is unwound from n0 to n",
     "z_end": "z/L at the top of the vertical segment",
+    "n_via_over_n0": "optional: unwind first to this n/n0, then wind back to n (to be sure "
+                     "the perversion was injected, past the nucleation barrier)",
 }
+REQUIRED_TRAJECTORY_KEYS = ("n_over_n0", "z_start", "z_end")
 RANGE_KEYS = ("start", "stop", "num", "step")
 
 
@@ -221,11 +226,16 @@ def variant_name(values: dict) -> str:
 # ---------------------------------------------------------------------------- trajectory
 
 
-def trajectory_path(coils: float, n_over_n0: float, z_start: float, z_end: float) -> list:
+def trajectory_path(coils: float, n_over_n0: float, z_start: float, z_end: float,
+                    n_via_over_n0: float | None = None) -> list:
     """Waypoints [n, z/L] of a vertical trajectory: stretch to z_start at n0, unwind to
-    n = n_over_n0·n0 at z_start, then raise z to z_end at that fixed n."""
+    n = n_over_n0·n0 at z_start (by way of n_via_over_n0·n0 when given), then raise z to
+    z_end at that fixed n."""
     n = _tidy(n_over_n0 * coils)
-    return [[float(coils), float(z_start)], [n, float(z_start)], [n, float(z_end)]]
+    path = [[float(coils), float(z_start)]]
+    if n_via_over_n0 is not None:
+        path.append([_tidy(n_via_over_n0 * coils), float(z_start)])
+    return [*path, [n, float(z_start)], [n, float(z_end)]]
 
 
 # ---------------------------------------------------------------------------- loading
@@ -364,7 +374,7 @@ def _build_variant(base_raw: dict, fixed: dict, combo: dict, name: str, src: str
         section[k] = value
     where = f"{src}: variant '{name}'"
     if traj:
-        missing = [k for k in TRAJECTORY_KEYS if k not in traj]
+        missing = [k for k in REQUIRED_TRAJECTORY_KEYS if k not in traj]
         if missing:
             raise CaseError(f"{src}: a vertical trajectory needs trajectory.{missing[0]} "
                             "(in [set] or [vary]); trajectory keys: "
@@ -377,7 +387,8 @@ def _build_variant(base_raw: dict, fixed: dict, combo: dict, name: str, src: str
                             f"trajectory.z_start = {traj['z_start']} (z is raised)")
         coils = case_from_dict(raw, where).geometry.coils
         raw.setdefault("protocol", {})["path"] = trajectory_path(
-            coils, traj["n_over_n0"], traj["z_start"], traj["z_end"])
+            coils, traj["n_over_n0"], traj["z_start"], traj["z_end"],
+            traj.get("n_via_over_n0"))
     case = case_from_dict(raw, where)
     return Variant(name=name, values=dict(combo), case=case, hash=case_hash(case),
                    trajectory=traj or None)

@@ -110,14 +110,16 @@ def boundary_crossing(z_over_L: np.ndarray, branch: np.ndarray, x: float,
     return math.nan
 
 
-def vanish_height(z_over_L: np.ndarray, alpha: np.ndarray, states: np.ndarray):
+def vanish_height(z_over_L: np.ndarray, alpha: np.ndarray, states: np.ndarray,
+                  events=None):
     """Where the perversion disappears along rows of rising z (a vertical trajectory).
 
     Returns (z/L, bracket width, state left) or (NaN, NaN, '') when no mixed row is followed
-    by a pure one. Between the last mixed row and the first pure row z* is where the line
-    through the last two mixed (z, α) reaches α = 1 (to '+') or 0 (to '−'), clipped to the
-    bracket: exact for an α that goes linearly to its limit, as the biphasic model's does at
-    its boundary; within the bracket when the perversion leaves in a snap."""
+    by a pure one. z* lies in the bracket [last mixed row, first pure row]:
+    - when the first pure row carries an event (a model that inserts the exact boundary
+      state, as the biphasic model does, or marks the first state after a snap), its z;
+    - otherwise where the line through the last two mixed (z, α) reaches α = 1 (to '+') or
+      0 (to '−'), clipped to the bracket: exact for an α that goes linearly to its limit."""
     z = np.asarray(z_over_L, float)
     a = np.asarray(alpha, float)
     st = np.asarray(states, dtype=object)
@@ -126,7 +128,8 @@ def vanish_height(z_over_L: np.ndarray, alpha: np.ndarray, states: np.ndarray):
             z1, z2 = z[i - 1], z[i]
             target = 1.0 if st[i] == "+" else 0.0
             zc = z2
-            if i >= 2 and st[i - 2] == "mixed" and np.isfinite(a[i - 2:i]).all():
+            marked = events is not None and isinstance(events[i], str) and bool(events[i])
+            if not marked and i >= 2 and st[i - 2] == "mixed" and np.isfinite(a[i - 2:i]).all():
                 da = a[i - 1] - a[i - 2]
                 if da != 0:
                     zc = z1 + (target - a[i - 1]) * (z1 - z[i - 2]) / da
@@ -134,11 +137,7 @@ def vanish_height(z_over_L: np.ndarray, alpha: np.ndarray, states: np.ndarray):
     return math.nan, math.nan, ""
 
 
-def _first_transition(states, before: str, after: str, event_col, event: str):
-    if event_col is not None:
-        hits = [i for i, e in enumerate(event_col) if isinstance(e, str) and e == event]
-        if hits:
-            return hits[0]
+def _transition(states, before: str, after: str) -> int | None:
     for i in range(1, len(states)):
         if states[i - 1] == before and states[i] == after:
             return i
@@ -162,9 +161,14 @@ def summarise_table(table: dict, case, trajectory: dict | None = None) -> dict:
         if col in table:
             out[f"{col}_end"] = float(table[col][-1])
     events = table.get("event")
-    i = _first_transition(states, "+", "mixed", events, "injection")
+    # Injection: the first mixed row after a (+) one, or the (+) row before it when that
+    # row is marked 'injection' (the biphasic model's exact boundary state, α = 1).
+    i = _transition(states, "+", "mixed")
+    if i is not None and events is not None and events[i - 1] == "injection":
+        i -= 1
     out["n_injection"] = float(n[i]) if i is not None else math.nan
-    j = _first_transition(states, "mixed", "-", events, "absorption")
+    # Absorption: the first (−) row after a mixed one (the biphasic boundary row is (−)).
+    j = _transition(states, "mixed", "-")
     out["n_absorption"] = float(n[j]) if j is not None else math.nan
 
     waypoints = case.protocol.waypoints(g)
@@ -179,7 +183,8 @@ def summarise_table(table: dict, case, trajectory: dict | None = None) -> dict:
         rows = np.flatnonzero(seg == last)
         if rows.size:
             rows = np.concatenate([[rows[0] - 1], rows]) if rows[0] > 0 else rows
-        zv, width, to = vanish_height(zl[rows], alpha[rows], states[rows])
+        ev = None if events is None else np.asarray(events, dtype=object)[rows]
+        zv, width, to = vanish_height(zl[rows], alpha[rows], states[rows], ev)
         out.update(z_vanish_over_L=zv, z_vanish_bracket=width, vanish_to=to,
                    mixed_at_start=bool(rows.size and states[rows[0]] == "mixed"))
     return out

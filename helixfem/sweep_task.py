@@ -13,6 +13,7 @@ the sweep asks for; ``marker_status`` tells the client which variants to skip.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import math
@@ -136,6 +137,36 @@ def _scalar_summary(d: dict) -> dict:
             if isinstance(v, int | float | str) and not isinstance(v, bool)}
 
 
+def _run_stages(task, case_dir, fresh, done, seconds, extra, say, marker) -> None:
+    """Run the task's stages in order; after each, record it in ``done`` and the marker."""
+    from helixfem import stages as st
+
+    for stage in task["stages"]:
+        t0 = time.monotonic()
+        if stage == "mesh":
+            _, mesh_summary = st.mesh_stage(case_dir, overwrite=True, say=say)
+            extra.update(_scalar_summary(mesh_summary))
+        elif stage == "solve":
+            # Continue a solve that stopped part way (its checkpoint is there), else
+            # start afresh, replacing whatever partial files a run left without one.
+            resume = not fresh and (case_dir / "results" / "checkpoint.npz").exists()
+            code = st.solve_stage(case_dir, resume=resume, overwrite=not resume, say=say)
+            if code != 0:
+                raise RuntimeError(f"solve stopped with exit code {code} "
+                                   "(converged steps kept; see sweep.log)")
+        elif stage == "kirchhoff":
+            st.kirchhoff_stage(case_dir, overwrite=True, say=say)
+        elif stage == "post":
+            st.post_stage(case_dir, say=say)
+        else:
+            raise ValueError(f"unknown stage {stage!r}")
+        seconds[stage] = round(time.monotonic() - t0, 3)
+        if stage not in done:
+            done.append(stage)
+        fresh = False  # the stages after the first continue what it wrote
+        _write_marker(case_dir, marker(extra))
+
+
 def run_variant(task: dict) -> dict:
     """Run ``task['stages']`` in ``task['case_dir']`` (a case directory with its case.toml).
 
@@ -143,7 +174,6 @@ def run_variant(task: dict) -> dict:
     wants), done (stages already done for this hash), fresh (True: replace old results),
     trajectory (dict or None). Returns name, ok, error, stages (done), seconds, summary.
     """
-    from helixfem import stages as st
     from helixfem.case import load_case
     from helixfem.sweep_summary import summarise_case
 
@@ -172,29 +202,13 @@ def run_variant(task: dict) -> dict:
     try:
         if fresh:
             _clear_old_results(case_dir, say)
-        for stage in task["stages"]:
-            t0 = time.monotonic()
-            if stage == "mesh":
-                _, mesh_summary = st.mesh_stage(case_dir, overwrite=True, say=say)
-                extra.update(_scalar_summary(mesh_summary))
-            elif stage == "solve":
-                code = st.solve_stage(case_dir, resume=not fresh, overwrite=fresh, say=say)
-                if code != 0:
-                    raise RuntimeError(f"solve stopped with exit code {code} "
-                                       "(converged steps kept; see sweep.log)")
-            elif stage == "kirchhoff":
-                st.kirchhoff_stage(case_dir, overwrite=True, say=say)
-            elif stage == "post":
-                st.post_stage(case_dir, say=say)
-            else:
-                raise ValueError(f"unknown stage {stage!r}")
-            seconds[stage] = round(time.monotonic() - t0, 3)
-            if stage not in done:
-                done.append(stage)
-            fresh = False  # the stages after the first continue what it wrote
-            _write_marker(case_dir, marker(extra))
-        case = load_case(case_dir)
-        summary = {**extra, **summarise_case(case, case_dir / "results", task.get("trajectory"))}
+        # The stages' progress lines and warnings go to the variant's log too, not to the
+        # worker's terminal where the variants running side by side would interleave.
+        with open(log_path, "a", encoding="utf-8", buffering=1) as log, \
+                contextlib.redirect_stderr(log), contextlib.redirect_stdout(log):
+            _run_stages(task, case_dir, fresh, done, seconds, extra, say, marker)
+        summary = {**extra, **summarise_case(load_case(case_dir), case_dir / "results",
+                                             task.get("trajectory"))}
         result["summary"] = summary
         _write_marker(case_dir, marker(summary))
         say(f"variant {name}: done in {time.monotonic() - t_start:.1f} s")
@@ -202,6 +216,14 @@ def run_variant(task: dict) -> dict:
         msg = str(exc).strip().splitlines()
         result.update(ok=False, error=f"{type(exc).__name__}: {msg[0] if msg else ''}")
         say(traceback.format_exc())
+        # What the stages wrote before the failure is summarised all the same (a solve that
+        # stopped after the perversion vanished still located it); the marker is not
+        # updated, so the variant is run again next time.
+        try:
+            result["summary"] = {**extra, **summarise_case(
+                load_case(case_dir), case_dir / "results", task.get("trajectory"))}
+        except Exception as again:  # nothing to summarise is not a second error
+            say(f"no summary: {type(again).__name__}: {again}")
     result["stages"] = done
     result["seconds"] = seconds
     return result

@@ -579,9 +579,9 @@ def test_controls_and_waypoints_from_case():
     g = case.geometry
     assert (c.n_scale, c.z_scale) == (abs(g.coils), g.length)
     assert (c.initial_step, c.min_step, c.max_step) == (0.004, 1e-5, 0.02)
-    assert c.newton.tolerance == case.solver.tolerance and c.predictor == "linear"
+    assert c.newton.tolerance == case.solver.tolerance and c.predictor == "quadratic"
     assert controls_from_case(
-        case_from_dict({"solver": {"predictor": "quadratic"}})).predictor == "quadratic"
+        case_from_dict({"solver": {"predictor": "linear"}})).predictor == "linear"
     wp = waypoints_from_case(case)
     assert wp[0] == (9.5, pytest.approx(g.z0))
     assert wp[1] == (9.5, pytest.approx(0.82 * g.length)) and wp[2][0] == -9.5

@@ -114,3 +114,26 @@ def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
     for col in ("step", "stage", "n", "z", "torque", "tension", "energy", "alpha"):
         np.testing.assert_allclose(got[col], ref[col], rtol=1e-10, atol=1e-12 * np.nanmax(
             np.abs(ref[col])) + 1e-300, err_msg=col)
+
+
+def test_two_runs_give_identical_histories(reference, tmp_path):
+    case, _ = reference
+    again = make_case(tmp_path / "again")
+    proc = subprocess.run(solve_cmd(again), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    first = (case / "results" / "history.csv").read_text()
+    assert (again / "results" / "history.csv").read_text() == first
+
+
+def test_run_json_records_provenance(reference):
+    import json
+
+    from helixfem.case import case_hash, load_case
+
+    case, table = reference
+    data = json.loads((case / "run.json").read_text())
+    assert data["case_hash"] == case_hash(load_case(case))
+    assert data["versions"]["numpy"] == np.__version__
+    solve = data["stages"]["solve"]
+    assert solve["completed"] is True and solve["steps"] == len(table["step"])
+    assert solve["wall_time"] > 0 and "events" in solve
