@@ -30,8 +30,8 @@ ring_divisions = 1
 elements_per_coil = 8
 [protocol]
 path = [[1.5, 0.35], [1.2, 0.35]]
-initial_step = 0.02
-max_step = 0.04
+initial_step = 0.01
+max_step = 0.015
 [solver]
 linear_solver = "superlu"
 """
