@@ -1,0 +1,347 @@
+"""Timings and a mesh-convergence study of the 3D FE rod (issue 4). Prints figures only.
+
+    python benchmarks/newton.py assembly      # one energy+gradient+tangent, vs FElupe
+    python benchmarks/newton.py linear        # one factorise+solve per sparse solver
+    python benchmarks/newton.py floor         # Newton's residual floor at K = 5000 μ
+    python benchmarks/newton.py convergence   # M, T at (n0, 0.82 L) on 3+ meshes
+
+All on the paper's rod (helixfem.case.default_case()) at the MeshSpec defaults unless
+stated. Wall-clock figures depend on the load of the (shared) machine: the load
+average is printed with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from helixfem.case import MeshSpec, default_case  # noqa: E402
+from mesh.helix import build_rod_mesh  # noqa: E402
+from solver.hyperelastic import FERod  # noqa: E402
+from solver.material import NeoHookean  # noqa: E402
+from solver.model import free_dofs  # noqa: E402
+
+
+def _load() -> str:
+    return "load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
+
+
+def _best(fn, repeat=3):
+    """Best wall time of ``repeat`` calls (the least disturbed by other jobs), s."""
+    times = []
+    out = None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return min(times), out
+
+
+def paper_rod(spec: MeshSpec | None = None):
+    case = default_case()
+    spec = spec or case.mesh
+    t = time.perf_counter()
+    mesh = build_rod_mesh(case.geometry, spec)
+    t_mesh = time.perf_counter() - t
+    t = time.perf_counter()
+    rod = FERod(mesh, case.geometry, case.material)
+    t_setup = time.perf_counter() - t
+    return case, rod, t_mesh, t_setup
+
+
+def _skfem_to_vtk27() -> np.ndarray:
+    """perm with felupe_cells = skfem_cells[:, perm], by matching reference coordinates."""
+    import felupe
+    import skfem
+
+    sk = 2.0 * skfem.ElementHex2.doflocs - 1.0
+    fe = felupe.TriQuadraticHexahedron().points
+    return np.array([int(np.flatnonzero(np.all(np.isclose(sk, p), axis=1))[0]) for p in fe])
+
+
+def bench_assembly(args):
+    case, rod, t_mesh, t_setup = paper_rod()
+    a = rod.assembly
+    print(f"paper rod, MeshSpec defaults: {a.n_elements} hex27, {rod.n_dofs} dofs, "
+          f"{a.n_quadrature} Gauss points per element, {a.nnz} nonzeros")
+    print(f"mesh {t_mesh:.2f} s, FERod setup (basis, pattern, scatter) {t_setup:.2f} s  "
+          f"[{_load()}]")
+    rng = np.random.default_rng(0)
+    u = 1e-3 * rng.standard_normal(rod.n_dofs)
+    k = iter(range(1000))
+
+    def fresh():  # a new x each call, so the model's cache never answers
+        return u + next(k) * 1e-12
+
+    t_e, _ = _best(lambda: rod.energy(fresh()))
+    t_eg, _ = _best(lambda: rod.energy_gradient(fresh()))
+    t_egh, _ = _best(lambda: rod.energy_gradient_hessian(fresh()))
+    print(f"FERod energy {t_e:.3f} s, energy+gradient {t_eg:.3f} s, "
+          f"energy+gradient+tangent {t_egh:.3f} s (best of 3)  [{_load()}]")
+
+    try:
+        import felupe as fe
+    except ImportError:
+        print("FElupe not installed: no comparison")
+        return
+    perm = _skfem_to_vtk27()
+    mesh = fe.Mesh(rod.reference.copy(), rod.rod_mesh.cells[:, perm].copy(), "hexahedron27")
+    region = fe.RegionTriQuadraticHexahedron(mesh)
+    field = fe.FieldContainer([fe.Field(region, dim=3)])
+    umat = fe.NeoHooke(mu=rod.law.shear_modulus, bulk=rod.law.bulk_modulus)
+    solid = fe.SolidBody(umat, field)
+    field[0].values[:] = u.reshape(-1, 3)
+
+    def felupe_tangent():
+        solid.assemble.vector(field)
+        return solid.assemble.matrix(field)
+
+    felupe_tangent()  # first call builds FElupe's caches (pitfalls.md quotes the second)
+    t_fe, _ = _best(felupe_tangent)
+    print(f"FElupe {fe.__version__} NeoHooke (displacement, {region.quadrature.npoints} "
+          f"points) gradient+tangent {t_fe:.3f} s (best of 3, after a first call)  "
+          f"[{_load()}]")
+    print(f"ratio FERod/FElupe: {t_egh / t_fe:.2f}")
+
+    # cross-check the assembly: with K = 0 both are the same isochoric neo-Hookean
+    iso = FERod(rod.rod_mesh, case.geometry, case.material)
+    iso.law = NeoHookean(rod.law.shear_modulus, 0.0)
+    k_iso = iso.hessian(u)
+    solid0 = fe.SolidBody(fe.NeoHooke(mu=rod.law.shear_modulus), field)
+    k_fe = solid0.assemble.matrix(field).tocsr()
+    g_fe = np.asarray(solid0.assemble.vector(field).todense()).ravel()
+    dk = abs(k_iso - k_fe).max() / abs(k_fe).max()
+    dg = np.abs(iso.gradient(u) - g_fe).max() / np.abs(g_fe).max()
+    print(f"isochoric part vs FElupe on the same mesh and u: max|ΔK|/max|K| = {dk:.2e}, "
+          f"max|Δg|/max|g| = {dg:.2e}")
+
+
+def _solvers():
+    import scipy.sparse.linalg as spla
+
+    out = {}
+
+    def superlu(perm, symmetric):
+        opts = dict(permc_spec=perm)
+        if symmetric:
+            opts.update(diag_pivot_thresh=0.1, options=dict(SymmetricMode=True))
+        return lambda a: spla.splu(a.tocsc(), **opts).solve
+
+    out["superlu COLAMD"] = superlu("COLAMD", False)
+    out["superlu MMD_AT_PLUS_A symmetric mode"] = superlu("MMD_AT_PLUS_A", True)
+    try:
+        import pypardiso
+
+        # as solver/linear.py: without this each PyPardisoSolver() searches for MKL (6 s)
+        os.environ.setdefault("PYPARDISO_MKL_RT", pypardiso.ps.libmkl._name)
+
+        def pardiso(mtype):
+            def make(a):
+                s = pypardiso.PyPardisoSolver()
+                s.set_matrix_type(mtype)
+                m = sp.triu(a, format="csr") if mtype == -2 else sp.csr_matrix(a)
+                m.sort_indices()
+                s.factorize(m)
+                return lambda b: s.solve(m, b)
+            return make
+
+        out["pardiso mtype 11 (nonsymmetric)"] = pardiso(11)
+        out["pardiso mtype -2 (symmetric indefinite)"] = pardiso(-2)
+    except ImportError:
+        print("pypardiso not installed")
+    try:
+        from sksparse.cholmod import cholesky
+
+        # LLᵀ needs a positive definite matrix (a stable state); LDLᵀ without pivoting
+        # runs on indefinite ones but is only safe when no pivot is small
+        out["cholmod supernodal LLt"] = lambda a: cholesky(a.tocsc())
+        out["cholmod simplicial LDLt"] = lambda a: cholesky(a.tocsc(), mode="simplicial")
+    except ImportError:
+        print("scikit-sparse (CHOLMOD) not installed")
+    return out
+
+
+def bench_linear(args):
+    case, rod, *_ = paper_rod()
+    f = free_dofs(rod)
+    # the tangent of a stretched state: the linearised response to z: z0 → z0 + 1 mm
+    x = rod.natural_state()
+    g = case.geometry
+    cl = rod.clamped
+    _, grad, H = rod.energy_gradient_hessian(x)
+    dc = rod.clamp_values(g.coils, g.z0 + 1.0)
+    import scipy.sparse.linalg as spla
+
+    x[f] = spla.splu(H[f][:, f].tocsc()).solve(-(grad[f] + H[f][:, cl] @ dc))
+    x[cl] = dc
+    _, grad, H = rod.energy_gradient_hessian(x)
+    A = H[f][:, f].tocsr()
+    b = -grad[f]
+    print(f"free-free tangent: {A.shape[0]} dofs, {A.nnz} nonzeros  [{_load()}]")
+    for name, make in _solvers().items():
+        try:
+            t = time.perf_counter()
+            solve = make(A)
+            t_fact = time.perf_counter() - t
+            t = time.perf_counter()
+            y = solve(b)
+            t_solve = time.perf_counter() - t
+            res = np.linalg.norm(A @ y - b) / np.linalg.norm(b)
+            print(f"{name:42s} factorise {t_fact:6.2f} s, solve {t_solve:5.2f} s, "
+                  f"relative residual {res:.1e}  [{_load()}]")
+        except Exception as exc:  # a solver that fails is a figure too
+            print(f"{name:42s} failed: {type(exc).__name__}: {exc}")
+
+
+def bench_convergence(args):
+    from solver.newton import NewtonControls
+    from solver.path import PathControls, follow_path
+    from solver.tractions import clamp_traction_loads
+
+    case = default_case()
+    g = case.geometry
+    target = (g.coils, args.z_over_L * g.length)
+    specs = [MeshSpec(core_divisions=c, ring_divisions=r, elements_per_coil=e)
+             for c, r, e in args.meshes]
+    rows = []
+    for spec in specs:
+        mesh = build_rod_mesh(g, spec)
+        rod = FERod(mesh, g, case.material)
+        controls = PathControls(initial_step=args.step, max_step=args.step, min_step=1e-5,
+                                n_scale=abs(g.coils), z_scale=g.length,
+                                length_scale=max(g.radius, g.thickness),
+                                predictor=args.predictor,
+                                newton=NewtonControls(tolerance=1e-8, max_iterations=25))
+        t = time.perf_counter()
+
+        def progress(rec, t0=t):
+            if args.verbose:
+                print(f"  step {rec.step}: z/L {rec.z / g.length:.4f}, {rec.iterations} "
+                      f"iterations, T {rec.loads.tension:.5g} N, "
+                      f"{time.perf_counter() - t0:.0f} s", flush=True)
+
+        res = follow_path(rod, [(g.coils, g.z0), target], controls, stability=False,
+                          linear_solver=args.linear_solver, keep_states=False,
+                          progress=progress)
+        dt = time.perf_counter() - t
+        last = res.last
+        x = res.last.x if res.last.x is not None else None
+        L = last.loads
+        tr = clamp_traction_loads(rod, x) if x is not None else None
+        rows.append((spec, rod.n_dofs, L.torque, L.tension))
+        extra = (f", traction M {tr['torque_traction']:.6g} T {tr['tension_traction']:.6g}"
+                 if tr is not None else "")
+        print(f"core {spec.core_divisions} ring {spec.ring_divisions} per-coil "
+              f"{spec.elements_per_coil}: {rod.n_dofs} dofs, z/L {last.z / g.length:.4f}, "
+              f"M {L.torque:.6g} N·mm, T {L.tension:.6g} N{extra}; "
+              f"{len(res.records)} states, {dt:.0f} s  [{_load()}]", flush=True)
+    try:  # the Kirchhoff biphasic model's pure (+) state, an independent reference
+        from kirchhoff.biphasic import equilibrium, paper_rod
+
+        ref = equilibrium(paper_rod(), target[0], target[1])
+        print(f"biphasic ({ref.state}) at the same (n, z): M {ref.torque:.6g} N·mm, "
+              f"T {ref.tension:.6g} N; FE/biphasic − 1 per mesh: " + ", ".join(
+                  f"M {r[2] / ref.torque - 1:+.2e} T {r[3] / ref.tension - 1:+.2e}"
+                  for r in rows))
+    except ImportError:
+        pass
+    if len(rows) >= 3:
+        for k, name in ((2, "M"), (3, "T")):
+            f1, f2, f3 = (r[k] for r in rows[-3:])
+            ratio = args.refinement
+            if (f2 - f1) * (f3 - f2) > 0 and abs(f3 - f2) > 0:
+                p = math.log(abs(f2 - f1) / abs(f3 - f2)) / math.log(ratio)
+                extrap = f3 + (f3 - f2) / (ratio**p - 1)
+                print(f"{name}: observed order {p:.2f} (refinement ratio {ratio}), "
+                      f"Richardson estimate {extrap:.6g}, finest-mesh error "
+                      f"{abs(f3 - extrap) / abs(extrap):.2e}")
+            else:
+                print(f"{name}: differences {f2 - f1:.3g}, {f3 - f2:.3g}: not monotone, "
+                      "no order")
+
+
+def bench_floor(args):
+    """Residual floor of Newton on a nearly incompressible rod (pitfalls.md: 2.5e-8 N at
+    K = 5000 μ with FElupe), with J − 1 from the cancellation-free expansion
+    (solver.material.det_minus_one) and, for comparison, from det(F) − 1."""
+    from helixfem.case import Geometry, Material
+    from solver import assembly as asm
+    from solver import material as mat
+    from solver.linear import factorize
+
+    g = Geometry(radius=4.0, pitch=6.0, thickness=1.5, coils=3.0)
+    material = Material(bulk_ratio=5000.0)
+    mesh = build_rod_mesh(g, MeshSpec(elements_per_coil=args.per_coil))
+    exact = mat.det_minus_one
+    for name, jm1 in (("det_minus_one", exact),
+                      ("det(F) - 1", lambda H: np.linalg.det(H + np.eye(3)) - 1.0)):
+        asm.mat.det_minus_one = jm1
+        try:
+            rod = FERod(mesh, g, material)
+            f = free_dofs(rod)
+            x = rod.natural_state()
+            cl = rod.clamped
+            dc = rod.clamp_values(g.coils - 1 / 64, g.z0)
+            _, grad, H = rod.energy_gradient_hessian(x)  # the linearised predictor
+            x[f] = factorize(H[f][:, f], "superlu").solve(-(grad[f] + H[f][:, cl] @ dc))
+            x[cl] = dc
+            history = []
+            for _ in range(args.iterations):
+                e, grad, H = rod.energy_gradient_hessian(x)
+                history.append(np.abs(grad[f]).max())
+                dx = factorize(H[f][:, f], "superlu").solve(-grad[f])
+                # backtracking on the energy (the linearised predictor is far off); the
+                # energy's own round-off (μ·V·1e-14) must not reject steps near the floor
+                noise = 1e-14 * rod.law.shear_modulus * rod.assembly.volume
+                t = 1.0
+                while t > 1e-3:
+                    y = x.copy()
+                    y[f] += t * dx
+                    if rod.energy(y) <= e + 1e-4 * t * (grad[f] @ dx) + noise:
+                        break
+                    t *= 0.5
+                x = y
+            reaction = np.abs(grad[rod.clamped]).max()
+        finally:
+            asm.mat.det_minus_one = exact
+        print(f"{name:14s}: {rod.n_dofs} dofs, K = 5000 μ, 1/64 turn; max|r_free| N per "
+              f"iteration: " + " ".join(f"{r:.1e}" for r in history)
+              + f"; max reaction {reaction:.2e} N")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="what", required=True)
+    sub.add_parser("assembly")
+    sub.add_parser("linear")
+    fl = sub.add_parser("floor")
+    fl.add_argument("--per-coil", type=int, default=12)
+    fl.add_argument("--iterations", type=int, default=9)
+    c = sub.add_parser("convergence")
+    c.add_argument("--z-over-L", type=float, default=0.82)
+    c.add_argument("--step", type=float, default=0.02, help="path step in z/L")
+    c.add_argument("--linear-solver", default="superlu")
+    c.add_argument("--verbose", action="store_true", help="print every state")
+    c.add_argument("--predictor", default="quadratic", help="solver.path predictor")
+    c.add_argument("--meshes", type=lambda s: [tuple(map(int, m.split(","))) for m in
+                                               s.split(";")],
+                   default=[(1, 1, 12), (2, 2, 24), (3, 3, 36)],
+                   help="'core,ring,per_coil;...' in refinement order")
+    c.add_argument("--refinement", type=float, default=1.5,
+                   help="h ratio between the last two pairs of meshes")
+    args = p.parse_args(argv)
+    {"assembly": bench_assembly, "linear": bench_linear, "floor": bench_floor,
+     "convergence": bench_convergence}[args.what](args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,273 @@
+"""Batched total-Lagrangian assembly on hexahedral meshes, built on scikit-fem.
+
+scikit-fem supplies the reference geometry: the mesh, the scalar basis with the shape
+function gradients dN/dX at the quadrature points, the quadrature weights times the
+Jacobian (dV) and the element-to-node maps. Everything constitutive is then done in
+numpy, batched over all elements and quadrature points (einsum / stacked matmul, in
+chunks of elements to bound memory), never with scikit-fem's per-basis-pair forms,
+which cost 160 s per tangent on the paper's rod (pitfalls.md).
+
+Dofs are nodal displacements, interleaved: dof 3·node + i is component i (x, y, z) of
+the node's displacement, mm. The sparsity pattern of the tangent is built once (COO →
+CSR once); a precomputed scatter index then sends each element matrix entry to its
+slot in ``csr.data``, so a new tangent costs one ``bincount``.
+
+The element kernel :func:`mixed_neo_hookean` evaluates the condensed mixed energy of
+``solver.material`` (energy, internal forces and tangent from one pass).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from solver import material as mat
+
+__all__ = ["ElementResult", "HexAssembly", "contract_tangent",
+           "deformation_gradient", "inverse_3x3", "mixed_neo_hookean"]
+
+# Elements per chunk: bounds the (chunk, Q, 3, 3, 3, 3) tangent and (chunk, 81, 81)
+# intermediates to a few tens of MB for hex27 with 27 quadrature points.
+DEFAULT_CHUNK = 256
+
+
+def _skfem_mesh(points: np.ndarray, cells: np.ndarray, order: int):
+    import skfem
+
+    if order == 2:
+        return skfem.MeshHex2(np.ascontiguousarray(points.T), np.ascontiguousarray(cells.T))
+    if order == 1:
+        return skfem.MeshHex(np.ascontiguousarray(points.T), np.ascontiguousarray(cells.T))
+    raise ValueError(f"element order {order}: allowed 1 or 2")
+
+
+class HexAssembly:
+    """Reference geometry, dof maps and the fixed sparsity pattern of a hex mesh.
+
+    points (N, 3) mm, cells (E, 8 | 27) in scikit-fem's ElementHex1/ElementHex2 local
+    order, order 1 | 2, intorder: Gauss degree of exactness (0: 3 for hex8 → 8 points,
+    5 for hex27 → 27 points). ``skfem_mesh`` may be passed when the mesher already made
+    one; its element e must be cell e (checked node by node).
+
+    Attributes: grad (E, Q, A, 3) dN_a/dX_J, 1/mm; dV (E, Q) quadrature weight × det
+    dX/dξ, mm³; parent (3, Q) quadrature points in [0, 1]³; element_dofs (E, 3A);
+    n_dofs; indptr/indices of the CSR pattern; scatter (E·3A·3A,) slot in csr.data.
+    """
+
+    def __init__(self, points, cells, order, intorder=0, skfem_mesh=None,
+                 chunk=DEFAULT_CHUNK):
+        import skfem
+
+        points = np.asarray(points, dtype=float)
+        cells = np.asarray(cells, dtype=np.int64)
+        self.order = int(order)
+        self.chunk = int(chunk)
+        element = {1: skfem.ElementHex1, 2: skfem.ElementHex2}[self.order]()
+        if intorder <= 0:
+            intorder = 3 if self.order == 1 else 5
+        mesh = skfem_mesh if skfem_mesh is not None else _skfem_mesh(points, cells, self.order)
+        basis = skfem.Basis(mesh, element, intorder=intorder)
+        # scikit-fem may number its dofs differently from our nodes: require that its
+        # local dof a of element e sits on our node cells[e, a].
+        dof_xyz = basis.doflocs[:, basis.element_dofs].transpose(2, 1, 0)  # (E, A, 3)
+        if dof_xyz.shape != points[cells].shape or not np.allclose(
+            dof_xyz, points[cells], rtol=0, atol=1e-12 * max(1.0, np.abs(points).max())
+        ):
+            raise ValueError("cells are not in scikit-fem's local node order of the element")
+        # scikit-fem's own hexahedra (init_tensor) map with det dX/dξ < 0: its reference
+        # node order is left-handed. Either orientation gives correct dN/dX; what must not
+        # happen is a sign change (an inverted or misnumbered element) or det = 0.
+        det = basis.mapping.detDF(basis.X)  # signed, (E, Q)
+        sign = np.sign(np.median(det))
+        if sign == 0 or np.any(det * sign <= 0):
+            bad = np.unique(np.nonzero(det * sign <= 0)[0])
+            raise ValueError(
+                f"{bad.size} elements have a reference Jacobian of the wrong sign or zero "
+                f"(first: {bad[:5].tolist()}): inverted or misnumbered nodes"
+            )
+        self.grad = np.ascontiguousarray(
+            np.stack([b[0].grad for b in basis.basis]).transpose(2, 3, 0, 1)
+        )  # (E, Q, A, 3)
+        self.dV = np.ascontiguousarray(basis.dx)  # (E, Q)
+        ne, nq, na = self.grad.shape[:3]
+        # the same gradients laid out (E, A, Q·3) for the Gram matrix of the stiffness
+        self.grad_aqj = np.ascontiguousarray(self.grad.transpose(0, 2, 1, 3).reshape(ne, na, -1))
+        self.parent = np.asarray(basis.X)
+        self.n_elements, self.n_quadrature, self.n_local_nodes = ne, nq, na
+        self.n_nodes = points.shape[0]
+        self.n_dofs = 3 * self.n_nodes
+        self.cells = cells
+        self.element_dofs = (3 * cells[:, :, None] + np.arange(3)).reshape(cells.shape[0], -1)
+        self._build_pattern()
+
+    @property
+    def volume(self) -> float:
+        """Reference volume of the mesh, mm³."""
+        return float(self.dV.sum())
+
+    def _build_pattern(self) -> None:
+        ed = self.element_dofs
+        keys = (ed[:, :, None] * self.n_dofs + ed[:, None, :]).ravel()
+        uniq, inverse = np.unique(keys, return_inverse=True)
+        rows = uniq // self.n_dofs
+        self.indices = (uniq % self.n_dofs).astype(np.int32)
+        self.indptr = np.searchsorted(rows, np.arange(self.n_dofs + 1)).astype(np.int32)
+        dtype = np.int32 if uniq.size < 2**31 else np.int64
+        self.scatter = inverse.astype(dtype).reshape(-1)
+        self.nnz = uniq.size
+
+    def gather(self, u: np.ndarray) -> np.ndarray:
+        """Element displacements (E, A, 3) from the dof vector u (n_dofs,), mm."""
+        return u[self.element_dofs].reshape(self.n_elements, self.n_local_nodes, 3)
+
+    def assemble_vector(self, fe: np.ndarray) -> np.ndarray:
+        """Global vector (n_dofs,) from element vectors (E, 3A)."""
+        return np.bincount(self.element_dofs.ravel(), weights=fe.ravel(), minlength=self.n_dofs)
+
+    def assemble_matrix(self, ke: np.ndarray) -> sp.csr_matrix:
+        """Global CSR matrix from element matrices (E, 3A, 3A), on the fixed pattern."""
+        data = np.bincount(self.scatter, weights=ke.ravel(), minlength=self.nnz)
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_dofs,) * 2)
+
+    def chunks(self):
+        """Slices of at most ``chunk`` elements covering all elements."""
+        for start in range(0, self.n_elements, self.chunk):
+            yield slice(start, min(start + self.chunk, self.n_elements))
+
+
+@dataclass
+class ElementResult:
+    """Output of the element kernel on a chunk of elements.
+
+    energy (E,) N·mm (inf where inadmissible); force (E, 3A) N; stiffness (E, 3A, 3A)
+    N/mm or None; admissible: all J > 0 and finite; max_pressure: max |p_h| over the
+    quadrature points, MPa.
+    """
+
+    energy: np.ndarray
+    force: np.ndarray | None
+    stiffness: np.ndarray | None
+    admissible: bool
+    max_pressure: float = math.nan
+
+
+def deformation_gradient(grad: np.ndarray, ue: np.ndarray) -> np.ndarray:
+    """Displacement gradients H = Grad u, (E, Q, 3, 3), from dN/dX (E, Q, A, 3) and
+    element displacements (E, A, 3)."""
+    return np.einsum("eai,eqaJ->eqiJ", ue, grad, optimize=True)
+
+
+def inverse_3x3(F: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """F⁻¹ = adj(F) / J for (..., 3, 3) arrays, given J = det F (explicit cofactors:
+    several times faster than batched LAPACK on millions of 3×3 matrices)."""
+    a = np.empty_like(F)
+    a[..., 0, 0] = F[..., 1, 1] * F[..., 2, 2] - F[..., 1, 2] * F[..., 2, 1]
+    a[..., 0, 1] = F[..., 0, 2] * F[..., 2, 1] - F[..., 0, 1] * F[..., 2, 2]
+    a[..., 0, 2] = F[..., 0, 1] * F[..., 1, 2] - F[..., 0, 2] * F[..., 1, 1]
+    a[..., 1, 0] = F[..., 1, 2] * F[..., 2, 0] - F[..., 1, 0] * F[..., 2, 2]
+    a[..., 1, 1] = F[..., 0, 0] * F[..., 2, 2] - F[..., 0, 2] * F[..., 2, 0]
+    a[..., 1, 2] = F[..., 0, 2] * F[..., 1, 0] - F[..., 0, 0] * F[..., 1, 2]
+    a[..., 2, 0] = F[..., 1, 0] * F[..., 2, 1] - F[..., 1, 1] * F[..., 2, 0]
+    a[..., 2, 1] = F[..., 0, 1] * F[..., 2, 0] - F[..., 0, 0] * F[..., 2, 1]
+    a[..., 2, 2] = F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0]
+    return a / J[..., None, None]
+
+
+def mixed_neo_hookean(law: mat.NeoHookean, grad: np.ndarray, dV: np.ndarray,
+                      modes: np.ndarray, mass_inv: np.ndarray, ue: np.ndarray,
+                      want_force: bool = True, want_stiffness: bool = False,
+                      grad_aqj: np.ndarray | None = None,
+                      pressure_geometric: bool = True) -> ElementResult:
+    """Condensed mixed neo-Hookean element energies, forces, stiffnesses (one pass).
+
+    grad (E, Q, A, 3) dN/dX; dV (E, Q) mm³; modes (Q, P) pressure modes at the
+    quadrature points; mass_inv (E, P, P) inverse element pressure mass matrices, 1/mm³;
+    ue (E, A, 3) element displacements, mm; grad_aqj: optional copy of grad laid out
+    (E, A, Q·3) (saves a transpose per call). See ``solver.material`` for the energy.
+    pressure_geometric=False leaves out the geometric stiffness of the pressure,
+    p_h ∂²J/∂F² (the p_h J terms of c3 and c4 below): the exact Hessian minus that term,
+    for Newton iterations far from equilibrium (see ``solver.hyperelastic``).
+
+    The stiffness never forms the fourth-order tangent: with G_a = dN_a/dX, the spatial
+    gradients g_a = F⁻ᵀ G_a and f_a = F G_a, the tangent of ``material`` contracts to
+
+        K[(a,i),(b,k)] = Σ_q dV [ c1 δ_ik G_a·G_b + c2 (f_ai g_bk + g_ai f_bk)
+                                  + c3 g_ai g_bk + c4 g_ak g_bi ]  +  K b_eᵀ M_e⁻¹ b_e
+
+    with c1 = μJ^{-2/3}, c2 = −2/3 c1, c3 = 2/9 c1 I1 + p_h J, c4 = 1/3 c1 I1 − p_h J,
+    i.e. a few stacked matmuls over the quadrature points of each element.
+    """
+    ne, nq, na, _ = grad.shape
+    H = deformation_gradient(grad, ue)
+    F = H + np.eye(3)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        jm1 = mat.det_minus_one(H)  # J − 1 without cancellation
+        J = 1.0 + jm1
+        admissible = bool(np.all(J > 0) and np.all(np.isfinite(J)))
+        i1 = np.einsum("eqij,eqij->eq", F, F)
+        jm23 = J ** (-2.0 / 3.0)
+        w_iso = 0.5 * law.shear_modulus * (jm23 * i1 - 3.0)
+        g = np.einsum("qp,eq->ep", modes, jm1 * dV)  # ∫ q (J − 1) dV, (E, P)
+        mg = np.einsum("epr,er->ep", mass_inv, g)  # M⁻¹ g
+        energy = (w_iso * dV).sum(axis=1) + 0.5 * law.bulk_modulus * np.einsum("ep,ep->e", g, mg)
+    if not admissible:
+        bad = ~(J > 0).all(axis=1) | ~np.isfinite(energy)
+        energy = np.where(bad, np.inf, energy)
+    ph = law.bulk_modulus * (mg @ modes.T)  # condensed pressure p_h, MPa, (E, Q)
+    max_pressure = float(np.abs(ph).max(initial=0.0))
+    if not (want_force or want_stiffness):
+        return ElementResult(energy, None, None, admissible, max_pressure)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        Finv = inverse_3x3(F, J)
+        c1 = law.shear_modulus * jm23
+        # P = c1 (F − I1/3 F⁻ᵀ) + p_h J F⁻ᵀ, so P·G_a = c1 f_a + (p_h J − c1 I1/3) g_a
+        gs = np.matmul(grad, Finv)  # g_a = F⁻ᵀ G_a: [e,q,a,i] = Σ_J G_aJ F⁻¹_Ji
+        fs = np.matmul(grad, np.swapaxes(F, -1, -2))  # f_a = F G_a
+        pj = ph * J
+        wf = (c1 * dV)[..., None, None]
+        wg = ((pj - c1 * i1 / 3.0) * dV)[..., None, None]
+        force = (wf * fs + wg * gs).sum(axis=1).reshape(ne, 3 * na)
+        if not want_stiffness:
+            return ElementResult(energy, force, None, admissible, max_pressure)
+        m = 3 * na
+        gv = gs.reshape(ne, nq, m)
+        fv = fs.reshape(ne, nq, m)
+        gT = np.swapaxes(gv, 1, 2)  # (E, 3A, Q)
+        c2 = (-2.0 / 3.0) * c1 * dV
+        pg = pj if pressure_geometric else 0.0
+        c3 = ((2.0 / 9.0) * c1 * i1 + pg) * dV
+        c4 = (c1 * i1 / 3.0 - pg) * dV
+        kfg = np.matmul(np.swapaxes(fv, 1, 2), c2[..., None] * gv)
+        K = kfg + np.swapaxes(kfg, 1, 2)
+        K += np.matmul(gT, c3[..., None] * gv)
+        w4 = np.matmul(gT, c4[..., None] * gv).reshape(ne, na, 3, na, 3)
+        K5 = K.reshape(ne, na, 3, na, 3)
+        K5 += w4.transpose(0, 1, 4, 3, 2)  # c4 g_ak g_bi: swap the component indices
+        if grad_aqj is None:
+            grad_aqj = grad.transpose(0, 2, 1, 3).reshape(ne, na, nq * 3)
+        gw = grad_aqj * np.repeat(c1 * dV, 3, axis=1)[:, None, :]
+        S = np.matmul(gw, np.swapaxes(grad_aqj, 1, 2))  # Σ_q c1 dV G_a·G_b, (E, A, A)
+        for i in range(3):
+            K5[:, :, i, :, i] += S
+        # rank-P term of the condensed pressure: K bᵀ M⁻¹ b, b_p = ∫ q_p J g dV
+        b = np.matmul((modes.T[None] * (J * dV)[:, None, :]), gv)  # (E, P, 3A)
+        K += law.bulk_modulus * np.matmul(np.swapaxes(b, 1, 2), np.matmul(mass_inv, b))
+    return ElementResult(energy, force, K, admissible, max_pressure)
+
+
+def contract_tangent(grad: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """K[e, (a,i), (b,k)] = Σ_q Σ_JL grad[e,q,a,J] D[e,q,i,J,k,L] grad[e,q,b,L].
+
+    Two stacked matmuls (BLAS): first over J at each quadrature point, then over
+    (q, L) at once per element, which is where the flops are (≈ 1 MFlop per hex27).
+    """
+    ne, nq, na, _ = grad.shape
+    Dt = D.transpose(0, 1, 3, 2, 4, 5).reshape(ne, nq, 3, 27)  # [e,q,J,(i,k,L)]
+    T = np.matmul(grad, Dt)  # [e,q,a,(i,k,L)]
+    T = T.reshape(ne, nq, na * 9, 3).transpose(0, 2, 1, 3).reshape(ne, na * 9, nq * 3)
+    G = grad.transpose(0, 1, 3, 2).reshape(ne, nq * 3, na)  # [e,(q,L),b]
+    K = np.matmul(T, G)  # [e,(a,i,k),b]
+    return K.reshape(ne, na, 3, 3, na).transpose(0, 1, 2, 4, 3).reshape(ne, 3 * na, 3 * na)

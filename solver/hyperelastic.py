@@ -1,0 +1,228 @@
+"""The 3D hyperelastic finite-element rod as a ``solver.model.ClampedModel``.
+
+Dofs are the nodal displacements u (mm, interleaved: dof 3·node + i) of the rod's
+hexahedral mesh (8- or 27-node). The stored energy is the condensed mixed neo-Hookean
+energy of ``solver.material``::
+
+    Π(u) = Σ_e [ ∫_e μ/2 (J^{-2/3} I1 − 3) dV + (K/2) ∫_e (Π_h(J − 1))² dV ]
+
+(Π_h: element L2 projection on P1 pressures for hex27, P0 for hex8), with its exact
+gradient (N) and Hessian (N/mm), assembled by ``solver.assembly``.
+
+Newton far from equilibrium. A load step on the nearly incompressible rod starts from
+a predictor whose element pressures are far too large: the linearised response to a
+clamp rotation changes volumes to second order in the rotation, and K(J − 1) at
+K = 2000–5000 μ turns that into tens of MPa against μ ≈ 1.7 MPa. The pressure's
+geometric stiffness p_h ∂²J/∂F² then dominates the exact Hessian and makes it strongly
+indefinite, and Newton wanders into states whose pointwise J − 1 oscillates by ±20 %
+inside the elements (measured: 3-coil rod, K = 5000 μ, 1/64 turn; it never converged,
+with or without line search). Leaving that one term out while the residual is large
+gives a (nearly) positive definite matrix whose Newton directions descend: the same
+step converged in 3 such iterations + 2 exact ones (|r| 22 N → 3.5e-10 N). So with
+``tangent="auto"`` (the default), ``hessian(x)`` is the exact Hessian when the free
+residual is small, ‖g_free‖_∞ ≤ ``exact_below``·‖g_clamped‖_∞ (always at converged
+states, hence for predictors and stability checks), or when no pressure is large,
+max |p_h| ≤ ``pressure_below``·μ (then the exact Newton converges quadratically: the
+modified one would only converge linearly, which on a soft spring with reactions of
+1e-5 N stalled the line search at 3e-8 N); otherwise it is the Hessian without the
+pressure's geometric stiffness. ``tangent="exact"`` always gives d²Π/du².
+
+Clamps (conventions.md): every dof of the 'bottom' and 'top' node groups is clamped.
+The bottom face is fixed (u = 0); the top face moves rigidly, x = Rz(φ)·X + w·e_z with
+φ = 2π(n − n0) and w = z − z0 (a finite rotation about the helix axis, the z axis).
+The loads are the consistent nodal reactions: the gradient at the clamped dofs is the
+force each mandrel exerts on the rod, summed into the axial force and the moment about
+the z axis at the current node positions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+
+from solver import assembly as asm
+from solver import material as mat
+from solver.model import Chirality, Loads
+
+__all__ = ["FERod"]
+
+
+class FERod:
+    """Hyperelastic FE rod clamped at both ends (implements ``ClampedModel``).
+
+    rod_mesh: ``mesh.rodmesh.RodMesh``; geometry: ``helixfem.case.Geometry`` (n0, z0,
+    chirality); material: ``helixfem.case.Material``; quadrature_order: Gauss degree of
+    exactness, 0 for the element's default (8 points for hex8, 27 for hex27).
+
+    energy(x) is ``math.inf`` when det F ≤ 0 (or is not finite) at any quadrature
+    point, so a path follower can cut its step. The last evaluation is cached, so
+    energy/gradient/hessian at the same x cost one assembly.
+
+    tangent: 'auto' (default) or 'exact', see the module docstring; exact_below: the
+    relative free residual, pressure_below: the max |p_h|/μ, below either of which
+    'auto' returns the exact Hessian.
+    """
+
+    def __init__(self, rod_mesh, geometry, material, quadrature_order: int = 0,
+                 chunk: int = asm.DEFAULT_CHUNK, skfem_mesh=None, tangent: str = "auto",
+                 exact_below: float = 1e-2, pressure_below: float = 0.1):
+        self.rod_mesh = rod_mesh
+        self.geometry = geometry
+        self.material = material
+        self.law = mat.NeoHookean.from_material(material)
+        if tangent not in ("auto", "exact"):
+            raise ValueError(f"tangent '{tangent}': allowed 'auto', 'exact'")
+        self.tangent = tangent
+        self.exact_below = float(exact_below)
+        self.pressure_below = float(pressure_below)
+        self.assembly = asm.HexAssembly(rod_mesh.points, rod_mesh.cells, rod_mesh.order,
+                                        intorder=quadrature_order, skfem_mesh=skfem_mesh,
+                                        chunk=chunk)
+        a = self.assembly
+        self.n_dofs = a.n_dofs
+        self.reference = np.asarray(rod_mesh.points, dtype=float)
+        self.bottom_nodes = np.asarray(rod_mesh.groups["bottom"], dtype=np.int64)
+        self.top_nodes = np.asarray(rod_mesh.groups["top"], dtype=np.int64)
+        if np.intersect1d(self.bottom_nodes, self.top_nodes).size:
+            raise ValueError("the 'bottom' and 'top' node groups overlap")
+        dofs = lambda nodes: (3 * nodes[:, None] + np.arange(3)).ravel()  # noqa: E731
+        self.bottom_dofs = dofs(self.bottom_nodes)
+        self.top_dofs = dofs(self.top_nodes)
+        self.clamped = np.concatenate([self.bottom_dofs, self.top_dofs])
+        self._free_mask = np.ones(self.n_dofs, dtype=bool)
+        self._free_mask[self.clamped] = False
+        self.modes = mat.pressure_modes(a.parent, rod_mesh.order)  # (Q, P)
+        mass = np.einsum("qp,qr,eq->epr", self.modes, self.modes, a.dV)
+        self.mass_inv = np.linalg.inv(mass)  # (E, P, P), 1/mm³
+        self._cache_x = None
+        self._cache = {}
+        self._stations = None  # section stations of mesh.rodgeometry, on first chirality
+
+    # ------------------------------------------------------------------ states
+    def natural_state(self) -> np.ndarray:
+        """u = 0: the stress-free natural helix at (n0, z0)."""
+        return np.zeros(self.n_dofs)
+
+    def clamp_values(self, n: float, z: float) -> np.ndarray:
+        """x[clamped] at winding n (turns), height z (mm): bottom u = 0, top the exact
+        rigid motion Rz(2π(n − n0))·X + (z − z0)·e_z − X."""
+        phi = 2.0 * math.pi * (n - self.geometry.coils)
+        c, s = math.cos(phi), math.sin(phi)
+        X = self.reference[self.top_nodes]
+        moved = np.column_stack([c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1],
+                                 X[:, 2] + (z - self.geometry.z0)])
+        return np.concatenate([np.zeros(self.bottom_dofs.size), (moved - X).ravel()])
+
+    def positions(self, x: np.ndarray) -> np.ndarray:
+        """Current node positions X + u, (N, 3) mm."""
+        return self.reference + np.asarray(x).reshape(-1, 3)
+
+    # ------------------------------------------------------------------ energy
+    def _evaluate(self, x: np.ndarray, level: int) -> dict:
+        """level 0: energy; 1: + gradient; 2: + Hessian. Cached on the last x."""
+        x = np.asarray(x, dtype=float)
+        if self._cache_x is not None and np.array_equal(x, self._cache_x):
+            if self._cache.get("level", -1) >= level:
+                return self._cache
+        geometric = True
+        if level >= 2 and self.tangent == "auto":
+            # the energy pass (~1/15 of a tangent) gives the pressures; the gradient, for
+            # the residual test, is only needed when a pressure is large
+            small = self._evaluate(x, 0)["max_pressure"] <= (self.pressure_below
+                                                              * self.law.shear_modulus)
+            geometric = small or self.near_equilibrium(x, self._evaluate(x, 1)["gradient"])
+        a = self.assembly
+        ue = a.gather(x)
+        energy = 0.0
+        force = np.empty((a.n_elements, 3 * a.n_local_nodes)) if level >= 1 else None
+        stiff = (np.empty((a.n_elements, 3 * a.n_local_nodes, 3 * a.n_local_nodes))
+                 if level >= 2 else None)
+        admissible = True
+        max_pressure = 0.0
+        for sl in a.chunks():
+            r = asm.mixed_neo_hookean(self.law, a.grad[sl], a.dV[sl], self.modes,
+                                      self.mass_inv[sl], ue[sl], want_force=level >= 1,
+                                      want_stiffness=level >= 2, grad_aqj=a.grad_aqj[sl],
+                                      pressure_geometric=geometric)
+            energy += float(r.energy.sum())
+            admissible &= r.admissible
+            max_pressure = max(max_pressure, r.max_pressure)
+            if level >= 1:
+                force[sl] = r.force
+            if level >= 2:
+                stiff[sl] = r.stiffness
+        out = {"level": level, "energy": energy if admissible else math.inf,
+               "admissible": admissible, "max_pressure": max_pressure}
+        if not math.isfinite(out["energy"]):
+            out["energy"] = math.inf
+        if level >= 1:
+            out["gradient"] = a.assemble_vector(force)
+        if level >= 2:
+            out["hessian"] = a.assemble_matrix(stiff)
+            out["exact_hessian"] = geometric
+        self._cache_x = x.copy()
+        self._cache = out
+        return out
+
+    def near_equilibrium(self, x: np.ndarray, gradient: np.ndarray) -> bool:
+        """‖g_free‖_∞ ≤ exact_below · ‖g_clamped‖_∞: where 'auto' uses the exact Hessian
+        (a state with no reactions, e.g. the natural one, counts as near)."""
+        g = np.asarray(gradient)
+        free = np.abs(g[self._free_mask]).max(initial=0.0)
+        return bool(free <= self.exact_below * np.abs(g[self.clamped]).max(initial=0.0))
+
+    def energy(self, x: np.ndarray) -> float:
+        """Stored energy Π, N·mm; inf for an inverted quadrature point or NaN."""
+        return self._evaluate(x, 0)["energy"]
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """dΠ/du, (n_dofs,) N: nodal internal forces."""
+        return self._evaluate(x, 1)["gradient"]
+
+    def hessian(self, x: np.ndarray) -> sp.csr_matrix:
+        """d²Π/du², symmetric CSR (n_dofs, n_dofs) N/mm, fixed sparsity pattern (with
+        tangent='auto', without the pressure's geometric stiffness far from equilibrium)."""
+        return self._evaluate(x, 2)["hessian"]
+
+    def energy_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        r = self._evaluate(x, 1)
+        return r["energy"], r["gradient"]
+
+    def energy_gradient_hessian(self, x: np.ndarray) -> tuple[float, np.ndarray, sp.csr_matrix]:
+        """Energy, gradient and Hessian from one assembly pass."""
+        r = self._evaluate(x, 2)
+        return r["energy"], r["gradient"], r["hessian"]
+
+    # ------------------------------------------------------------------ loads
+    def _axial_loads(self, x, gradient, nodes):
+        pos = self.positions(x)[nodes]
+        f = np.asarray(gradient).reshape(-1, 3)[nodes]
+        torque = float(np.sum(pos[:, 0] * f[:, 1] - pos[:, 1] * f[:, 0]))
+        return torque, float(f[:, 2].sum())
+
+    def loads(self, x: np.ndarray, gradient: np.ndarray) -> Loads:
+        """Axial torque (N·mm about +z) and force (N along +z) that each mandrel exerts
+        on the rod, from the consistent reactions gradient[clamped] at current positions."""
+        mt, tt = self._axial_loads(x, gradient, self.top_nodes)
+        mb, tb = self._axial_loads(x, gradient, self.bottom_nodes)
+        return Loads(torque=mt, tension=tt, torque_bottom=mb, tension_bottom=tb)
+
+    # ------------------------------------------------------------------ handedness
+    def chirality(self, x: np.ndarray) -> Chirality:
+        """Local handedness along the rod from the section centroids of the current
+        positions (``mesh.rodgeometry.rod_chirality``; its section stations are cached)."""
+        from mesh.rodgeometry import rod_chirality, section_stations
+
+        if self._stations is None:
+            self._stations = section_stations(self.rod_mesh)
+        return rod_chirality(self.rod_mesh, self.positions(x), self.geometry.chirality,
+                             self._stations)
+
+    # ------------------------------------------------------------------ output
+    def fields(self, x: np.ndarray) -> dict:
+        """Post-processed fields for VTU output (see ``solver.fields``)."""
+        from solver.fields import element_fields
+
+        return element_fields(self, np.asarray(x, dtype=float))
