@@ -291,3 +291,21 @@ def node_handedness(rod_mesh: RodMesh, chirality: Chirality) -> np.ndarray:
     i = np.clip(np.searchsorted(st, s_over_l), 1, st.size - 1)
     i = np.where(np.abs(s_over_l - st[i - 1]) <= np.abs(s_over_l - st[i]), i - 1, i)
     return chirality.handedness[i]
+
+
+def clamped_rod_chirality(s: np.ndarray, centerline: np.ndarray, natural_chirality: int,
+                          length: float, coil_length: float) -> Chirality:
+    """Handedness of a rod clamped at both ends, as both rod models report it.
+
+    alpha and the handedness along s use the default filter; the perversions are
+    counted ignoring runs of one handedness shorter than one coil (``coil_length``, mm).
+    The clamps impose the natural helix's end frame, so 0.3–0.5 coil next to each
+    clamp keeps the natural winding sense in every state (measured on the Kirchhoff
+    rod of the paper's rod); with the default filter those boundary layers would count
+    as two extra perversions and an injection would read 0 → 2. They do belong to α
+    (the natural-handed length)."""
+    local = chirality_of_centerline(s, centerline, natural_chirality, length)
+    turns = chirality_of_centerline(s, centerline, natural_chirality, length,
+                                    min_length=coil_length)
+    return Chirality(alpha=local.alpha, perversions=turns.perversions,
+                     s_over_L=local.s_over_L, handedness=local.handedness)

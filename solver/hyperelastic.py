@@ -212,13 +212,16 @@ class FERod:
     # ------------------------------------------------------------------ handedness
     def chirality(self, x: np.ndarray) -> Chirality:
         """Local handedness along the rod from the section centroids of the current
-        positions (``mesh.rodgeometry.rod_chirality``; its section stations are cached)."""
-        from mesh.rodgeometry import rod_chirality, section_stations
+        positions (``mesh.rodgeometry``; perversions counted over runs of at least one
+        coil, as for the Kirchhoff rod; the section stations are cached)."""
+        from mesh.rodgeometry import clamped_rod_chirality, section_centerline, section_stations
 
         if self._stations is None:
             self._stations = section_stations(self.rod_mesh)
-        return rod_chirality(self.rod_mesh, self.positions(x), self.geometry.chirality,
-                             self._stations)
+        s, line = section_centerline(self.rod_mesh, self.positions(x), self._stations)
+        coil = self._stations.length / max(abs(self.geometry.coils), 1.0)
+        return clamped_rod_chirality(s, line, self.geometry.chirality, self._stations.length,
+                                     coil)
 
     # ------------------------------------------------------------------ output
     def fields(self, x: np.ndarray) -> dict:

@@ -1,0 +1,179 @@
+"""Benchmark and studies of the Kirchhoff clamped rod (kirchhoff/rod.py).
+
+    python benchmarks/rod_bench.py unwind [--epc 24] [--coils 9.5] [--z 0.82] [--out DIR]
+        the paper's protocol, n0 → −n0, with the shared path follower: wall time, steps,
+        Newton iterations, the events (n, M before/after: the jumps), and the biphasic
+        model's boundaries beside them (the extra unwinding the finite rod needs).
+    python benchmarks/rod_bench.py convergence [--epcs 12 24 48 96]
+        M and T at fixed states of the paper's protocol against elements per coil:
+        relative differences to the finest and the observed order.
+    python benchmarks/rod_bench.py plateau [--coils 20] [--epc 24] [--n-stop 0]
+        a long rod: M, T and α in the mixed state against the biphasic model at the same z.
+
+Prints timings; asserts nothing (the physics checks are in tests/test_rod.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from helixfem.case import case_from_dict
+from kirchhoff.rod import KirchhoffRod
+from solver.newton import NewtonControls
+from solver.path import controls_from_case, follow_path, waypoints_from_case
+
+
+def _case(coils, epc, z_over_L, path=None):
+    tables = {"geometry": {"coils": coils}, "rod": {"elements_per_coil": epc},
+              "protocol": {"z_over_L": z_over_L}}
+    if path is not None:
+        tables["protocol"]["path"] = path
+    return case_from_dict(tables)
+
+
+def _biphasic(case):
+    try:
+        from kirchhoff import biphasic
+    except ImportError:
+        return None, None
+    return biphasic, biphasic.BiphasicRod.from_case(case)
+
+
+def unwind(args):
+    from kirchhoff.rod_output import write_rod_results
+
+    case = _case(args.coils, args.epc, args.z)
+    out = Path(args.out or tempfile.mkdtemp(prefix="rod_bench_"))
+    counts = {"steps": 0, "iterations": 0}
+
+    def progress(rec):
+        counts["steps"] += 1
+        counts["iterations"] += rec.iterations
+
+    t0 = time.perf_counter()
+    write_rod_results(case, out, on_progress=progress)
+    wall = time.perf_counter() - t0
+    rod = KirchhoffRod.from_case(case)
+    print(f"paper protocol n0 = {args.coils} -> {-args.coils} at z/L = {args.z}, "
+          f"{args.epc} el./coil ({rod.n_dofs} dofs): {wall:.1f} s, {counts['steps']} states, "
+          f"{counts['iterations']} Newton iterations; results in {out}")
+    rows = _read_csv(out / "rod.csv")
+    print("event        kind          n        M_before    M_after     T_before    T_after")
+    marks = []
+    for i, r in enumerate(rows):
+        if not r["event"]:
+            continue
+        before = rows[i - 1]
+        m_b = float(r["torque_before"] or before["torque"])
+        t_b = float(r["tension_before"] or before["tension"])
+        marks.append((r["event"], float(r["n"])))
+        print(f"{r['event']:12s} {r['event_kind']:12s} {float(r['n']):8.4f} {m_b:11.5f} "
+              f"{float(r['torque']):11.5f} {t_b:10.5f} {float(r['tension']):10.5f}")
+    bp, brod = _biphasic(case)
+    if bp is not None:
+        d = bp.phase_diagram(brod, [args.z])
+        upper = float(d["n_over_n0_upper"][0]) * abs(args.coils)
+        lower = float(d["n_over_n0_lower"][0]) * abs(args.coils)
+        print(f"biphasic boundaries at z/L = {args.z}: injection n = {upper:.4f}, "
+              f"absorption n = {lower:.4f}")
+        for event, n in marks:
+            ref = upper if n > 0 else lower
+            print(f"  {event:12s} rod n = {n:8.4f}  biphasic n = {ref:8.4f}  "
+                  f"extra unwinding {ref - n:+.4f} turns")
+
+
+def _read_csv(path):
+    lines = Path(path).read_text().strip().split("\n")
+    cols = lines[0].split(",")
+    return [dict(zip(cols, line.split(","), strict=True)) for line in lines[1:]]
+
+
+def _loads_at(case, stops, stability=False):
+    """M, T at the waypoints ``stops`` (indices into the path) of the case's protocol."""
+    rod = KirchhoffRod.from_case(case)
+    controls = controls_from_case(case, predictor="quadratic",
+                                  newton=NewtonControls(tolerance=1e-10))
+    res = follow_path(rod, waypoints_from_case(case), controls, keep_states=False,
+                      linear_solver="superlu", stability=stability)
+    wp = waypoints_from_case(case)
+    out = []
+    for k in stops:
+        n, z = wp[k]
+        rec = next(r for r in res.records if abs(r.n - n) < 1e-12 and abs(r.z - z) < 1e-9)
+        out.append((rec.loads.torque, rec.loads.tension))
+    return np.array(out), rod.n_dofs
+
+
+def convergence(args):
+    path = [[9.5, 0.82], [7.0, 0.82]]
+    rows = {}
+    for epc in args.epcs:
+        t0 = time.perf_counter()
+        loads, dofs = _loads_at(_case(9.5, epc, 0.82, path), [1, 2])
+        rows[epc] = loads
+        print(f"epc {epc:4d} ({dofs:5d} dofs, {time.perf_counter() - t0:6.1f} s): "
+              f"(n0, 0.82L): M = {loads[0, 0]:.7f} T = {loads[0, 1]:.7f}   "
+              f"(7, 0.82L): M = {loads[1, 0]:.7f} T = {loads[1, 1]:.7f}")
+    epcs = sorted(rows)
+    finest = rows[epcs[-1]]
+    for epc in epcs[:-1]:
+        rel = np.abs(rows[epc] - finest) / np.abs(finest)
+        print(f"epc {epc:4d}: |Δ|/|finest|  M {rel[0, 0]:.2e} T {rel[0, 1]:.2e} | "
+              f"M {rel[1, 0]:.2e} T {rel[1, 1]:.2e}")
+    for a, b, c in zip(epcs, epcs[1:], epcs[2:], strict=False):
+        d1, d2 = np.abs(rows[a] - rows[b]), np.abs(rows[b] - rows[c])
+        order = np.log(d1 / d2) / math.log(b / a)
+        print(f"observed order from {a}, {b}, {c}: M {order[0, 0]:.2f} T {order[0, 1]:.2f} | "
+              f"M {order[1, 0]:.2f} T {order[1, 1]:.2f}")
+
+
+def plateau(args):
+    from kirchhoff.rod_output import write_rod_results
+
+    coils, z = args.coils, args.z
+    case = _case(coils, args.epc, z, path=[[coils, z], [args.n_stop, z]])
+    out = Path(args.out or tempfile.mkdtemp(prefix="rod_plateau_"))
+    t0 = time.perf_counter()
+    write_rod_results(case, out)
+    print(f"n0 = {coils}, z/L = {z}, {args.epc} el./coil: {time.perf_counter() - t0:.1f} s")
+    bp, brod = _biphasic(case)
+    rows = _read_csv(out / "rod.csv")
+    mixed = [r for r in rows if r["state"] == "mixed"]
+    print(f"{len(mixed)} mixed states of {len(rows)}")
+    for r in mixed[:: max(1, len(mixed) // 12)]:
+        n, zz = float(r["n"]), float(r["z"])
+        b = bp.equilibrium(brod, n, zz)
+        print(f"n = {n:8.4f}  M rod {float(r['torque']):.5f} bi {b.torque:.5f} "
+              f"({float(r['torque']) / b.torque - 1:+.2%})  T rod {float(r['tension']):.5f} "
+              f"bi {b.tension:.5f} ({float(r['tension']) / b.tension - 1:+.2%})  "
+              f"alpha rod {float(r['alpha']):.4f} bi {b.alpha:.4f}")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    sub = p.add_subparsers(dest="what", required=True)
+    u = sub.add_parser("unwind")
+    u.add_argument("--epc", type=int, default=24)
+    u.add_argument("--coils", type=float, default=9.5)
+    u.add_argument("--z", type=float, default=0.82)
+    u.add_argument("--out")
+    c = sub.add_parser("convergence")
+    c.add_argument("--epcs", type=int, nargs="+", default=[12, 24, 48, 96])
+    q = sub.add_parser("plateau")
+    q.add_argument("--coils", type=float, default=20.0)
+    q.add_argument("--epc", type=int, default=24)
+    q.add_argument("--z", type=float, default=0.82)
+    q.add_argument("--n-stop", type=float, default=0.0)
+    q.add_argument("--out")
+    args = p.parse_args()
+    {"unwind": unwind, "convergence": convergence, "plateau": plateau}[args.what](args)
+
+
+if __name__ == "__main__":
+    main()

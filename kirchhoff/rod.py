@@ -1,0 +1,418 @@
+"""The Kirchhoff clamped rod: a discrete elastic rod (DER) implementing ``ClampedModel``.
+
+Discretisation (Bergou et al. 2008, 2010). N straight edges between N + 1 nodes; one twist
+angle θ_j per edge, the angle of the material frame (m1, m2) about the edge tangent t_j,
+measured from a reference frame a(t_j). Dofs are interleaved per node,
+``x = [x_0, θ_0, x_1, θ_1, …, θ_{N−1}, x_N]`` (mm, rad), 4N + 3 in all, so that the bending
+and twisting stencil of interior node i is the contiguous block 4(i−1) … 4(i−1)+10.
+
+Why this discretisation: the path follower wants an energy with an exact gradient and a
+sparse Hessian of fixed pattern plus a set of clamped dofs, which is exactly what a DER is;
+clamping the first and last edge (two nodes and one angle at each end) reproduces a clamped
+end frame exactly; it converges at second order in the edge length; and a 9.5-coil rod
+needs only ~10³ dofs. The end edges straddle the clamps: their midpoints are the clamped
+sections s = 0 and s = L, and their frames the natural helix's end frames, exactly the FE
+clamps of conventions.md (the nodes h/2 beyond lie inside the mandrels).
+
+Reference frames. Instead of reference frames carried in time (the usual DER state, which
+would make E depend on the history), the reference frame of an edge is a fixed function of
+its tangent: a(t) = P(e_z → t) e_x, the minimal rotation from the helix axis e_z to t
+applied to e_x. Then
+- E depends on x only, and the follower's dof vector is the whole state;
+- the reference twist between edges i−1 and i has the closed form of the solid angle of the
+  geodesic triangle (e_z, t_{i−1}, t_i), small and smooth for neighbouring edges, so the
+  total twist is carried continuously by the θ's, never modulo 2π;
+- the frame is equivariant under turns about e_z: turning a clamped edge by φ about the axis
+  changes its θ by exactly +φ, so the top clamp value θ_top = θ_top(natural) + 2π(n − n0)
+  accumulates the many turns of the protocol exactly.
+The price is a gauge singularity at t = −e_z (a rod element pointing straight down): the
+energy is ``inf`` there. On the protocols of this project (z ≥ z0 > 0) every tangent of a
+helix, of either hand, and of a perversion between two has t_z > 0.
+
+Energy (Kirchhoff law of the paper, eq. 2, in discrete form), N·mm:
+    E = Σ_i B/(2 l_i) |κ_i − κ̄_i|² + C/(2 l_i) (τ_i − τ̄_i)² + Σ_j K/(2 l̄_j) (|e_j| − l̄_j)²
+with κ_i the material curvature (integrated, dimensionless) at node i, τ_i the integrated
+twist, l_i the Voronoi length, and κ̄_i, τ̄_i their values on the discrete natural helix, so
+that E = 0 there exactly. The rod is inextensible in the limit K → ∞; K = stretch_factor·EA
+([rod] stretch_factor, default 100: the loads are then within ~0.15% of the limit, which
+tests/test_rod.py checks; 1000 made Newton need 5–17 iterations per step instead of 3–9,
+its convergence region shrinking as the constraint stiffens). Gradient and Hessian come from
+the second-order forward differentiation of :mod:`kirchhoff.jet`, exact to rounding.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+
+from kirchhoff import jet
+from solver.model import Chirality, Loads
+
+__all__ = ["KirchhoffRod", "RodStiffness", "build_rod", "write_rod_results"]
+
+
+# ---------------------------------------------------------------------------- vector algebra
+# Vectors are 3-tuples of components, each an (N,) array or a Jet, so that one code path
+# serves energy, gradient and Hessian.
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _scale(a, s):
+    return (a[0] * s, a[1] * s, a[2] * s)
+
+
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _gauge_frame(t):
+    """Reference frame (a, b) of a unit tangent t: P(e_z → t) applied to e_x and e_y."""
+    tx, ty, tz = t
+    w = 1.0 / (1.0 + tz)
+    a = (1.0 - tx * tx * w, -tx * ty * w, -tx)
+    b = (-tx * ty * w, 1.0 - ty * ty * w, -ty)
+    return a, b
+
+
+def _reference_twist(t0, t1):
+    """Twist, rad, of a(t1) relative to a(t0) parallel-transported from t0 to t1: minus the
+    signed solid angle of the geodesic triangle (e_z, t0, t1), tan(Ω/2) = det/(1 + Σ dots)."""
+    det = t0[0] * t1[1] - t0[1] * t1[0]
+    den = 1.0 + t0[2] + t1[2] + _dot(t0, t1)
+    return -2.0 * jet.atan2(det, den)
+
+
+def _unit(e):
+    length = jet.sqrt(_dot(e, e))
+    inv = 1.0 / length
+    return _scale(e, inv), length
+
+
+def node_strains(e0, e1, th0, th1):
+    """Material curvature (κ1, κ2) and twist τ at the node between edges e0 and e1.
+
+    e0, e1: edge vectors (mm) as 3-tuples; th0, th1: their twist angles (rad). Integrated
+    (dimensionless) strains: κ = 2 t0×t1/(1 + t0·t1) in the mean material frame of the two
+    edges, τ = θ1 − θ0 + reference twist.
+    """
+    t0, _ = _unit(e0)
+    t1, _ = _unit(e1)
+    kb = _scale(_cross(t0, t1), 2.0 / (1.0 + _dot(t0, t1)))
+    a0, b0 = _gauge_frame(t0)
+    a1, b1 = _gauge_frame(t1)
+    # kb in the reference frames first (these depend on the positions only), then turned
+    # by the twist angles: m1 = cos θ a + sin θ b, m2 = −sin θ a + cos θ b
+    p0, q0, p1, q1 = _dot(a0, kb), _dot(b0, kb), _dot(a1, kb), _dot(b1, kb)
+    c0, s0 = jet.cos(th0), jet.sin(th0)
+    c1, s1 = jet.cos(th1), jet.sin(th1)
+    kappa1 = 0.5 * ((c0 * q0 - s0 * p0) + (c1 * q1 - s1 * p1))
+    kappa2 = -0.5 * ((c0 * p0 + s0 * q0) + (c1 * p1 + s1 * q1))
+    tau = th1 - th0 + _reference_twist(t0, t1)
+    return kappa1, kappa2, tau
+
+
+# ---------------------------------------------------------------------------- the model
+
+
+@dataclass(frozen=True)
+class RodStiffness:
+    """Kirchhoff stiffnesses of the rod: bending B and twisting C (N·mm²), and the
+    stretching stiffness K (N) of the inextensibility penalty."""
+
+    bending: float
+    twisting: float
+    stretching: float
+
+
+def _helix_nodes(radius, c, chirality, theta):
+    """Points r(θ) = (R cos θ, χ R sin θ, c θ) of the natural helix, (m, 3), mm."""
+    return np.column_stack([radius * np.cos(theta), chirality * radius * np.sin(theta),
+                            c * theta])
+
+
+def _rotation_z(phi):
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+# local stencil dofs → stencil variables (e0, e1, θ0, θ1): constant linear maps
+_J_BEND = np.zeros((8, 11))
+for _k in range(3):
+    _J_BEND[_k, _k], _J_BEND[_k, 4 + _k] = -1.0, 1.0
+    _J_BEND[3 + _k, 4 + _k], _J_BEND[3 + _k, 8 + _k] = -1.0, 1.0
+_J_BEND[6, 3] = _J_BEND[7, 7] = 1.0
+_J_STRETCH = np.hstack([-np.eye(3), np.eye(3)])
+
+
+class KirchhoffRod:
+    """A clamped discrete Kirchhoff rod of the natural helix of ``geometry``.
+
+    Implements :class:`solver.model.ClampedModel`. Built with :meth:`from_case` or
+    :func:`build_rod`. Attributes: ``n_edges`` N, ``n_dofs`` = 4N + 3, ``clamped`` (the
+    14 dofs of the first and last edge), ``s`` (N + 1,) natural arclength of the nodes, mm,
+    ``stiffness`` (B, C, K), ``h`` = L/(N − 1) the edge length, mm.
+    """
+
+    def __init__(self, geometry, stiffness: RodStiffness, n_edges: int):
+        if n_edges < 3:
+            raise ValueError("a clamped rod needs at least 3 edges")
+        self.geometry = geometry
+        self.stiffness = stiffness
+        self.n_edges = n = int(n_edges)
+        self.n_nodes = n + 1
+        self.n_dofs = 4 * n + 3
+        self.length = geometry.length
+        # the first and last edges straddle the clamps: their midpoints are the clamped
+        # sections s = 0 and s = L, so the N − 1 free intervals of length h = L/(N − 1)
+        # fill the rod exactly (clamping a whole end edge would lose h of the rod's length)
+        self.h = self.length / (n - 1)
+        self.s_nodes = (np.arange(n + 1) - 0.5) * self.h
+        self.s = np.concatenate([[0.0], self.s_nodes[1:-1], [self.length]])
+        self._pos = (4 * np.arange(n + 1))[:, None] + np.arange(3)  # (N+1, 3) position dofs
+        self._theta = 4 * np.arange(n) + 3  # (N,) twist dofs
+        self.bottom_dofs = np.concatenate([self._pos[0], [self._theta[0]], self._pos[1]])
+        self.top_dofs = np.concatenate([self._pos[n - 1], [self._theta[n - 1]], self._pos[n]])
+        self.clamped = np.concatenate([self.bottom_dofs, self.top_dofs])
+
+        x_nat = self._natural_dofs()
+        self._x_natural = x_nat
+        self._x_ref_clamp = x_nat[self.clamped].copy()
+        nodes = x_nat[self._pos]
+        self.rest_lengths = np.linalg.norm(np.diff(nodes, axis=0), axis=1)
+        self.voronoi_lengths = 0.5 * (self.rest_lengths[:-1] + self.rest_lengths[1:])
+        k1, k2, tw = node_strains(*self._stencil_arrays(x_nat))
+        self.natural_strains = np.column_stack([k1, k2, tw])  # (N−1, 3), dimensionless
+        self._build_pattern()
+
+    # -- construction
+    @classmethod
+    def from_case(cls, case) -> KirchhoffRod:
+        return build_rod(case.geometry, case.material, case.rod.elements_per_coil,
+                         case.rod.stretch_factor)
+
+    def _natural_dofs(self) -> np.ndarray:
+        g = self.geometry
+        n = self.n_edges
+        x = np.zeros(self.n_dofs)
+        if g.straight:
+            nodes = np.column_stack([np.zeros(n + 1), np.zeros(n + 1), self.s_nodes])
+            normals = np.tile([1.0, 0.0, 0.0], (n, 1))
+        else:
+            theta = self.s_nodes / self.length * g.theta_max
+            nodes = _helix_nodes(g.radius, g.c, g.chirality, theta)
+            mid = 0.5 * (theta[:-1] + theta[1:])
+            # principal normal at the edge midpoint: exactly ⊥ to the chord by symmetry
+            normals = np.column_stack([-np.cos(mid), -g.chirality * np.sin(mid),
+                                       np.zeros(n)])
+        x[self._pos] = nodes
+        t = np.diff(nodes, axis=0)
+        t /= np.linalg.norm(t, axis=1)[:, None]
+        a, b = _gauge_frame(tuple(t.T))
+        # unwrapped, so that the natural twists θ_i − θ_{i−1} + m_i are the small ones
+        x[self._theta] = np.unwrap(np.arctan2(_dot(normals.T, b), _dot(normals.T, a)))
+        return x
+
+    def _build_pattern(self):
+        """Fixed sparsity pattern: the COO entries of all stencils mapped once to CSR."""
+        n = self.n_edges
+        bend = 4 * np.arange(n - 1)[:, None] + np.arange(11)  # (N−1, 11)
+        stretch = np.concatenate([self._pos[:-1], self._pos[1:]], axis=1)  # (N, 6)
+        rows = np.concatenate([np.repeat(bend, 11, axis=1).ravel(),
+                               np.repeat(stretch, 6, axis=1).ravel()])
+        cols = np.concatenate([np.tile(bend, (1, 11)).ravel(), np.tile(stretch, (1, 6)).ravel()])
+        key = rows.astype(np.int64) * self.n_dofs + cols
+        uniq, self._coo_to_csr = np.unique(key, return_inverse=True)
+        r, c = np.divmod(uniq, self.n_dofs)
+        self._csr_indptr = np.searchsorted(r, np.arange(self.n_dofs + 1)).astype(np.int32)
+        self._csr_indices = c.astype(np.int32)
+        self._n_bend_entries = bend.shape[0] * 121
+        self._bend_dofs, self._stretch_dofs = bend, stretch
+
+    # -- helpers on states
+    def _stencil_arrays(self, x):
+        """Stencil variables (e0, e1, θ0, θ1) of all interior nodes, plain arrays."""
+        nodes = x[self._pos]
+        e = np.diff(nodes, axis=0)
+        th = x[self._theta]
+        return tuple(e[:-1].T), tuple(e[1:].T), th[:-1], th[1:]
+
+    def nodes(self, x: np.ndarray) -> np.ndarray:
+        """Node positions (N + 1, 3), mm; the first and last lie h/2 inside the mandrels."""
+        return x[self._pos]
+
+    def centerline(self, x: np.ndarray) -> np.ndarray:
+        """The rod's centerline from s = 0 to s = L at the stations ``self.s``, (N + 1, 3),
+        mm: the clamped sections (midpoints of the end edges) and the interior nodes."""
+        p = x[self._pos].copy()
+        p[0] = 0.5 * (p[0] + p[1])
+        p[-1] = 0.5 * (p[-2] + p[-1])
+        return p
+
+    def twist_angles(self, x: np.ndarray) -> np.ndarray:
+        """Edge twist angles θ (N,), rad."""
+        return x[self._theta]
+
+    def strains(self, x: np.ndarray) -> np.ndarray:
+        """(κ1, κ2, τ) per unit length at the interior nodes, (N − 1, 3), 1/mm."""
+        k1, k2, tw = node_strains(*self._stencil_arrays(x))
+        return np.column_stack([k1, k2, tw]) / self.voronoi_lengths[:, None]
+
+    def _admissible(self, x) -> bool:
+        e = np.diff(x[self._pos], axis=0)
+        length = np.linalg.norm(e, axis=1)
+        if not np.all(np.isfinite(x)) or np.any(length <= 1e-9 * self.rest_lengths):
+            return False
+        t = e / length[:, None]
+        # gauge singularity at t = −e_z; curvature binormal singular at a hairpin t0 = −t1
+        return bool(np.all(t[:, 2] > -1 + 1e-6)
+                    and np.all(np.einsum("ij,ij->i", t[:-1], t[1:]) > -1 + 1e-6))
+
+    # -- energy and derivatives
+    def _energy_terms(self, x, order):
+        """Per-stencil energies: bending+twisting (N−1,) and stretching (N,), as plain
+        arrays (order 0) or jets in the stencil variables (order 1, 2)."""
+        b, c, k = self.stiffness.bending, self.stiffness.twisting, self.stiffness.stretching
+        e0, e1, th0, th1 = self._stencil_arrays(x)
+        edges = np.diff(x[self._pos], axis=0)
+        if order:
+            q = np.column_stack([*e0, *e1, th0, th1])
+            v = jet.seed(q, order)
+            e0, e1, th0, th1 = tuple(v[0:3]), tuple(v[3:6]), v[6], v[7]
+            edges = tuple(jet.seed(edges, order))
+        else:
+            edges = tuple(edges.T)
+        k1, k2, tw = node_strains(e0, e1, th0, th1)
+        bar = self.natural_strains
+        d1, d2, dt = k1 - bar[:, 0], k2 - bar[:, 1], tw - bar[:, 2]
+        lv = self.voronoi_lengths
+        e_bt = (d1 * d1 + d2 * d2) * (0.5 * b / lv) + dt * dt * (0.5 * c / lv)
+        stretch = jet.sqrt(_dot(edges, edges)) - self.rest_lengths
+        e_st = stretch * stretch * (0.5 * k / self.rest_lengths)
+        return e_bt, e_st
+
+    def energy(self, x: np.ndarray) -> float:
+        """Stored energy, N·mm (inf where x is inadmissible, see _admissible)."""
+        if not self._admissible(x):
+            return math.inf
+        e_bt, e_st = self._energy_terms(x, 0)
+        return float(e_bt.sum() + e_st.sum())
+
+    def _scatter_gradient(self, e_bt, e_st):
+        g = np.zeros(self.n_dofs)
+        np.add.at(g, self._bend_dofs, e_bt.full(8)[0] @ _J_BEND)
+        np.add.at(g, self._stretch_dofs, e_st.full(3)[0] @ _J_STRETCH)
+        return g
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """dE/dx, (n_dofs,), N (positions) and N·mm (angles)."""
+        return self._scatter_gradient(*self._energy_terms(x, 1))
+
+    def gradient_and_hessian(self, x: np.ndarray):
+        e_bt, e_st = self._energy_terms(x, 2)
+        g = self._scatter_gradient(e_bt, e_st)
+        hb = np.einsum("ai,nab,bj->nij", _J_BEND, e_bt.full(8)[1], _J_BEND, optimize=True)
+        hs = np.einsum("ai,nab,bj->nij", _J_STRETCH, e_st.full(3)[1], _J_STRETCH, optimize=True)
+        data = np.bincount(self._coo_to_csr, np.concatenate([hb.ravel(), hs.ravel()]),
+                           minlength=self._csr_indices.size)
+        h = sp.csr_matrix((data, self._csr_indices, self._csr_indptr),
+                          shape=(self.n_dofs, self.n_dofs))
+        return g, h
+
+    def hessian(self, x: np.ndarray) -> sp.csr_matrix:
+        """d²E/dx², symmetric CSR with a fixed pattern, N/mm (mixed units for angles)."""
+        return self.gradient_and_hessian(x)[1]
+
+    # -- clamps and loads
+    def natural_state(self) -> np.ndarray:
+        return self._x_natural.copy()
+
+    def clamp_values(self, n: float, z: float) -> np.ndarray:
+        """x[clamped] at (n, z): bottom edge fixed; top edge turned about e_z by
+        φ = 2π(n − n0) and lifted by z − z0; its twist angle advanced by φ (frame
+        equivariance, module docstring), so many turns accumulate exactly."""
+        g = self.geometry
+        phi = 2 * math.pi * (n - g.coils)
+        out = self._x_ref_clamp.copy()
+        top = out[7:].copy()
+        rz = _rotation_z(phi)
+        lift = np.array([0.0, 0.0, z - g.z0])
+        top[0:3] = rz @ top[0:3] + lift
+        top[4:7] = rz @ top[4:7] + lift
+        top[3] += phi
+        out[7:] = top
+        return out
+
+    def _end_loads(self, x, gradient, dofs):
+        """Axial moment (N·mm) and force (N) of the reactions at one clamp's dofs."""
+        p = x[dofs[[0, 1, 2, 4, 5, 6]]].reshape(2, 3)
+        f = gradient[dofs[[0, 1, 2, 4, 5, 6]]].reshape(2, 3)
+        torque = float(np.sum(p[:, 0] * f[:, 1] - p[:, 1] * f[:, 0]) + gradient[dofs[3]])
+        return torque, float(f[:, 2].sum())
+
+    def loads(self, x: np.ndarray, gradient: np.ndarray) -> Loads:
+        """M and T at both mandrels: moment about e_z of the reaction forces at the
+        clamped nodes (current positions) plus the reaction moment of the clamped twist
+        angle (whose value moves one-for-one with the mandrel's turn)."""
+        m_top, t_top = self._end_loads(x, gradient, self.top_dofs)
+        m_bot, t_bot = self._end_loads(x, gradient, self.bottom_dofs)
+        return Loads(torque=m_top, tension=t_top, torque_bottom=m_bot, tension_bottom=t_bot)
+
+    def chirality(self, x: np.ndarray) -> Chirality:
+        """Local handedness along the centerline (mesh.rodgeometry's one definition).
+
+        alpha and the handedness are those of the default filter. The perversions are
+        counted ignoring runs of one handedness shorter than one coil (L/|n0|): the
+        clamps impose the natural helix's end frame, so 0.3–0.5 coil next to each clamp
+        keeps the natural winding sense whatever the state (measured on the paper's rod);
+        with the default filter (2% of L) these boundary layers count as two extra
+        perversions, and the injection was classified as a 0 → 2 'snap'. They do belong
+        to α (natural-handed length): on the paper's rod at n = 0 the rod's α is 0.519
+        with them and 0.464 without, the biphasic model's 0.535."""
+        from mesh.rodgeometry import clamped_rod_chirality
+
+        coil = self.length / max(abs(self.geometry.coils), 1.0)
+        return clamped_rod_chirality(self.s, self.centerline(x), self.geometry.chirality,
+                                     self.length, coil)
+
+    @cached_property
+    def free(self) -> np.ndarray:
+        mask = np.ones(self.n_dofs, dtype=bool)
+        mask[self.clamped] = False
+        return np.flatnonzero(mask)
+
+
+def build_rod(geometry, material, elements_per_coil: int,
+              stretch_factor: float = 100.0) -> KirchhoffRod:
+    """The clamped Kirchhoff rod of a natural helix.
+
+    B = E π d⁴/64, C = B/(1 + ν) (conventions.md); stretching stiffness
+    K = stretch_factor · E π d²/4 (the inextensible limit is K → ∞).
+    elements_per_coil: edges per coil (per pitch length for a straight rod).
+    """
+    bending = material.youngs_modulus * geometry.second_moment
+    twisting = bending / (1.0 + material.poisson_ratio)
+    stretching = stretch_factor * material.youngs_modulus * geometry.area
+    # elements = the N − 1 free intervals between the clamped sections
+    n_elements = max(2, int(round(elements_per_coil * abs(geometry.coils))))
+    return KirchhoffRod(geometry, RodStiffness(bending, twisting, stretching), n_elements + 1)
+
+
+def write_rod_results(case, results_dir, on_progress=None, **options):
+    """Run the case's protocol on this rod with the shared path follower and write
+    results/rod.csv and the ParaView series rod.pvd + rod_NNNNN.vtp; returns their paths.
+    See :func:`kirchhoff.rod_output.write_rod_results` (imported here lazily: that module
+    imports this one)."""
+    from kirchhoff.rod_output import write_rod_results as run
+
+    return run(case, results_dir, on_progress, **options)

@@ -1,0 +1,165 @@
+"""The Kirchhoff clamped rod along a case's protocol: results/rod.csv and the rod's shapes.
+
+:func:`write_rod_results` runs the case's protocol on :class:`kirchhoff.rod.KirchhoffRod`
+with the project's one stability-aware path follower (solver.path.follow_path) and writes,
+as each stable state is found (so an interrupted run keeps what it computed):
+
+- ``rod.csv``: one row per converged stable state, columns ``ROD_COLUMNS`` (those of
+  conventions.md for rod.csv, plus the bottom loads, the eigenvalue and, for a snap, the
+  loads just before it). ``event`` is the follower's (a snap: ``event_kind`` fold or
+  bifurcation) or, when the number of perversions goes 0 ↔ 1 between two stable states
+  without a snap, 'injection'/'absorption' with ``event_kind`` 'continuous';
+- ``rod.pvd`` + ``rod_NNNNN.vtp``: the centerline as a ParaView polyline per state
+  (every ``[output] vtu_every``-th state, and every event), with point data ``radius``
+  (d/2, mm, for a Tube filter), ``handedness`` (+1 natural, −1 inverted, 0 undecided) and
+  ``arclength`` (s, mm). The pvd's time is the step number.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from kirchhoff.rod import KirchhoffRod
+from solver.newton import NewtonControls
+from solver.output import HistoryFile, atomic_write_text, write_pvd
+from solver.path import PathError, controls_from_case, follow_path, waypoints_from_case
+from solver.stability import classify_event
+
+__all__ = ["ROD_COLUMNS", "rod_state_label", "write_rod_results", "polyline_vtp"]
+
+ROD_COLUMNS = (
+    "step", "stage", "n", "z", "z_over_L", "torque", "tension", "torque_bottom",
+    "tension_bottom", "energy", "alpha", "state", "perversion", "perversions", "iterations",
+    "min_eigenvalue", "event", "event_kind", "torque_before", "tension_before",
+)  # fmt: skip
+
+
+def rod_state_label(chirality) -> str:
+    """'mixed' with a perversion, else '+' or '−' by the majority handedness ('+', '-')."""
+    if chirality.perversions:
+        return "mixed"
+    return "+" if chirality.alpha >= 0.5 else "-"
+
+
+def polyline_vtp(points: np.ndarray, point_data: dict[str, np.ndarray]) -> str:
+    """A VTK PolyData XML file (ASCII) with one polyline through ``points`` (m, 3)."""
+    m = points.shape[0]
+
+    def array(name, values):
+        values = np.asarray(values)
+        kind = "Int32" if np.issubdtype(values.dtype, np.integer) else "Float64"
+        text = " ".join(repr(float(v)) if kind == "Float64" else str(int(v)) for v in values)
+        return f'        <DataArray type="{kind}" Name="{name}" format="ascii">{text}</DataArray>\n'
+
+    coords = " ".join(repr(float(v)) for v in points.ravel())
+    data = "".join(array(k, v) for k, v in point_data.items())
+    return (
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">\n'
+        "  <PolyData>\n"
+        f'    <Piece NumberOfPoints="{m}" NumberOfVerts="0" NumberOfLines="1" '
+        'NumberOfStrips="0" NumberOfPolys="0">\n'
+        '      <Points>\n'
+        f'        <DataArray type="Float64" NumberOfComponents="3" format="ascii">{coords}'
+        "</DataArray>\n"
+        "      </Points>\n"
+        '      <PointData Scalars="handedness">\n'
+        f"{data}"
+        "      </PointData>\n"
+        "      <Lines>\n"
+        '        <DataArray type="Int32" Name="connectivity" format="ascii">'
+        f"{' '.join(str(i) for i in range(m))}</DataArray>\n"
+        f'        <DataArray type="Int32" Name="offsets" format="ascii">{m}</DataArray>\n'
+        "      </Lines>\n"
+        "    </Piece>\n"
+        "  </PolyData>\n"
+        "</VTKFile>\n"
+    )
+
+
+def _handedness_at(rod: KirchhoffRod, chirality) -> np.ndarray:
+    """Handedness at the rod's centerline stations (nearest station of the chirality)."""
+    s = rod.s / rod.length
+    stations = np.asarray(chirality.s_over_L, dtype=float)
+    values = np.asarray(chirality.handedness, dtype=int)
+    if stations.shape == s.shape and np.allclose(stations, s):
+        return values
+    return values[np.clip(np.searchsorted(stations, s), 0, len(values) - 1)]
+
+
+def write_rod_results(case, results_dir, on_progress: Callable | None = None,
+                      *, linear_solver: str | None = None) -> list[Path]:
+    """Run the case's protocol on the Kirchhoff rod; write rod.csv and the shapes.
+
+    on_progress(record) is called after each state is written (solver.path.StepRecord).
+    linear_solver: default SciPy's SuperLU unless [solver] linear_solver = 'pardiso' —
+    the rod's matrices have ~10³ dofs, where a factorisation takes milliseconds.
+    Returns [rod.csv, rod.pvd]. A PathError of the follower is re-raised after the
+    states reached so far are written.
+    """
+    results = Path(results_dir)
+    results.mkdir(parents=True, exist_ok=True)
+    rod = KirchhoffRod.from_case(case)
+    if linear_solver is None:
+        linear_solver = "pardiso" if case.solver.linear_solver == "pardiso" else "superlu"
+    controls = controls_from_case(
+        case, predictor=getattr(case.solver, "predictor", "quadratic"),
+        newton=NewtonControls(tolerance=case.solver.tolerance,
+                              max_iterations=case.solver.max_iterations))
+    csv_path, pvd_path = results / "rod.csv", results / "rod.pvd"
+    history = HistoryFile(csv_path, ROD_COLUMNS)
+    frames: list[tuple[float, str]] = []
+    every = case.output.vtu_every
+    radius = 0.5 * case.geometry.thickness
+
+    previous = {"perversions": None}
+
+    def on_step(rec):
+        chi = rod.chirality(rec.x)
+        info = rec.event_info or {}
+        event, kind = rec.event, info.get("kind")
+        count, before = len(chi.perversions), previous["perversions"]
+        if not event and before is not None and {before, count} == {0, 1}:
+            # the perversion appeared or left between two stable states with no loss of
+            # stability (on the paper's rod the absorption is such a near-critical,
+            # continuous passage): recorded as the event, of kind 'continuous'
+            event, kind = classify_event(before, count), "continuous"
+        previous["perversions"] = count
+        history.append(dict(
+            step=rec.step, stage=rec.stage, n=rec.n, z=rec.z, z_over_L=rec.z / rod.length,
+            torque=rec.loads.torque, tension=rec.loads.tension,
+            torque_bottom=rec.loads.torque_bottom, tension_bottom=rec.loads.tension_bottom,
+            energy=rec.energy, alpha=chi.alpha, state=rod_state_label(chi),
+            perversion=chi.perversions[0] if chi.perversions else None,
+            perversions=len(chi.perversions), iterations=rec.iterations,
+            min_eigenvalue=rec.min_eigenvalue, event=event,
+            event_kind=kind, torque_before=info.get("torque_before"),
+            tension_before=info.get("tension_before"),
+        ))
+        if every and (rec.step % every == 0 or rec.event):
+            name = f"rod_{rec.step:05d}.vtp"
+            points = rod.centerline(rec.x)
+            atomic_write_text(results / name, polyline_vtp(points, {
+                "radius": np.full(points.shape[0], radius),
+                "handedness": _handedness_at(rod, chi),
+                "arclength": rod.s,
+            }))
+            frames.append((float(rec.step), name))
+            write_pvd(pvd_path, frames)
+        if on_progress is not None:
+            on_progress(rec)
+
+    try:
+        follow_path(rod, waypoints_from_case(case), controls, on_step=on_step,
+                    linear_solver=linear_solver, stability=case.solver.stability,
+                    keep_states=False)
+    except PathError:
+        if not frames:
+            write_pvd(pvd_path, frames)
+        raise
+    if not frames:
+        write_pvd(pvd_path, frames)
+    return [csv_path, pvd_path]

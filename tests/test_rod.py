@@ -1,0 +1,254 @@
+"""The Kirchhoff clamped rod (kirchhoff/rod.py) against independent references.
+
+References: finite differences of the energy (gradient, Hessian, loads), parallel
+transport computed directly (reference twist), rigid-motion invariance, the exact
+uniformly twisted straight rod, Greenhill's buckling torque of a clamped straight rod,
+the inextensible limit, and the shared path follower's energy balance.
+All rods are short and coarse: the whole file runs in well under a minute.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.sparse.linalg as spla
+from scipy.optimize import brentq
+
+from helixfem.case import case_from_dict
+from kirchhoff.rod import KirchhoffRod, _gauge_frame, _reference_twist
+from solver.model import ClampedModel
+
+
+def _rod(**tables) -> KirchhoffRod:
+    return KirchhoffRod.from_case(case_from_dict(tables))
+
+
+def _short_helix(epc=8, coils=2.0, **rod) -> KirchhoffRod:
+    return _rod(geometry={"coils": coils}, rod={"elements_per_coil": epc, **rod})
+
+
+def _newton(rod, x, n, z, tol=1e-10, maxit=30):
+    """Test-local Newton at fixed clamps (the production follower is solver.path)."""
+    x = x.copy()
+    x[rod.clamped] = rod.clamp_values(n, z)
+    f = rod.free
+    for _ in range(maxit):
+        g, h = rod.gradient_and_hessian(x)
+        if np.linalg.norm(g[f]) <= tol * max(1.0, np.linalg.norm(g[rod.clamped])):
+            return x
+        x[f] += spla.spsolve(h[f][:, f].tocsc(), -g[f])
+    raise AssertionError(f"test Newton did not converge at n = {n}, z = {z}")
+
+
+def _walk(rod, x, start, end, steps):
+    """Equilibria along a straight line in (n, z), secant-predicted."""
+    prev = None
+    for k in range(1, steps + 1):
+        n, z = (start[i] + k / steps * (end[i] - start[i]) for i in range(2))
+        guess = x if prev is None else 2 * x - prev
+        prev, x = x, _newton(rod, guess, n, z)
+    return x
+
+
+def test_implements_the_clamped_model_interface():
+    rod = _short_helix()
+    assert isinstance(rod, ClampedModel)
+    assert rod.n_dofs == 4 * rod.n_edges + 3 and rod.clamped.size == 14
+    # the clamp values at the natural state are the natural state's own clamped dofs
+    x0 = rod.natural_state()
+    g = case_from_dict({"geometry": {"coils": 2.0}}).geometry
+    np.testing.assert_allclose(rod.clamp_values(g.coils, g.z0), x0[rod.clamped], atol=1e-12)
+
+
+def test_natural_helix_is_stress_free_and_stable():
+    rod = _short_helix()
+    x0 = rod.natural_state()
+    assert rod.energy(x0) == pytest.approx(0.0, abs=1e-14)
+    g, h = rod.gradient_and_hessian(x0)
+    assert np.abs(g).max() < 1e-12
+    f = rod.free
+    assert np.linalg.eigvalsh(h[f][:, f].toarray())[0] > 0
+    # the discrete natural helix has the helix's curvature and torsion, O(h²) off:
+    # 2 tan(φ/2)/h against κ for a turning angle φ = κh — 7% at 8 edges per coil,
+    # 0.8% at 24 (measured), so 1.5% at 24 detects a wrong formula, not the O(h²)
+    geo = case_from_dict({"geometry": {"coils": 2.0}}).geometry
+    k = _short_helix(epc=24).strains(_short_helix(epc=24).natural_state())
+    np.testing.assert_allclose(np.hypot(k[:, 0], k[:, 1]), geo.kappa0, rtol=1.5e-2)
+    np.testing.assert_allclose(k[:, 2], geo.chirality * geo.tau0, rtol=1.5e-2)
+
+
+def test_gradient_and_hessian_match_finite_differences():
+    """Central differences with step 1e-6: truncation ~1e-12 relative, round-off
+    ~1e-16·E/1e-6 ~ 1e-10 relative; 1e-6 leaves a wide margin, a wrong term is O(1)."""
+    rod = _short_helix(epc=6, coils=1.5)
+    rng = np.random.default_rng(1)
+    x = rod.natural_state() + 0.05 * rng.standard_normal(rod.n_dofs)
+    g, h = rod.gradient_and_hessian(x)
+    np.testing.assert_allclose(rod.gradient(x), g, rtol=0, atol=1e-14 * np.abs(g).max())
+    eye, step = np.eye(rod.n_dofs), 1e-6
+    g_fd = np.array([(rod.energy(x + step * e) - rod.energy(x - step * e)) / (2 * step)
+                     for e in eye])
+    h_fd = np.array([(rod.gradient(x + step * e) - rod.gradient(x - step * e)) / (2 * step)
+                     for e in eye])
+    assert np.abs(g_fd - g).max() <= 1e-6 * np.abs(g).max()
+    assert np.abs(h_fd - h.toarray()).max() <= 1e-6 * np.abs(h.toarray()).max()
+    assert abs(h - h.T).max() <= 1e-12 * np.abs(h.toarray()).max()
+
+
+def _transport(t0, t1, v):
+    axis, c = np.cross(t0, t1), t0 @ t1
+    return v * c + np.cross(axis, v) + (axis @ v) / (1 + c) * axis
+
+
+def test_reference_twist_is_the_parallel_transport_angle():
+    """Closed-form solid angle against the angle between a(t1) and a(t0) transported."""
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        t0 = rng.standard_normal(3)
+        t0[2] = abs(t0[2])
+        t0 /= np.linalg.norm(t0)
+        t1 = t0 + 0.4 * rng.standard_normal(3)
+        t1 /= np.linalg.norm(t1)
+        a0 = np.array(_gauge_frame(tuple(t0))[0])
+        a1 = np.array(_gauge_frame(tuple(t1))[0])
+        pa = _transport(t0, t1, a0)
+        direct = math.atan2(np.cross(pa, a1) @ t1, pa @ a1)
+        assert float(_reference_twist(tuple(t0), tuple(t1))) == pytest.approx(direct, abs=1e-12)
+
+
+def test_energy_is_invariant_under_turns_about_the_axis():
+    """E(Rz(φ)x, θ + φ) = E(x, θ), also for many turns: why the top clamp's twist angle
+    is its natural value plus 2π(n − n0), with no modulo."""
+    rod = _short_helix()
+    rng = np.random.default_rng(3)
+    x = rod.natural_state() + 0.03 * rng.standard_normal(rod.n_dofs)
+    e = rod.energy(x)
+    pos, th = rod._pos, rod._theta
+    for phi in (0.7, 2 * math.pi, -9.5 * 2 * math.pi):
+        c, s = math.cos(phi), math.sin(phi)
+        y = x.copy()
+        p = x[pos]
+        y[pos] = np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1], p[:, 2]])
+        y[th] += phi
+        assert rod.energy(y) == pytest.approx(e, rel=1e-10)
+
+
+def test_straight_rod_uniform_twist_is_exact():
+    """Straight rod (radius 0) turned by φ at fixed length: M = Cφ/L, T = 0 exactly,
+    bottom loads opposite (the discrete twist is uniform, so no discretisation error)."""
+    rod = _rod(geometry={"radius": 0.0, "coils": 4.0}, rod={"elements_per_coil": 5})
+    n0, length = 4.0, rod.length
+    x = _newton(rod, rod.natural_state(), n0 + 0.2, length)
+    loads = rod.loads(x, rod.gradient(x))
+    expected = rod.stiffness.twisting * 2 * math.pi * 0.2 / length
+    assert loads.torque == pytest.approx(expected, rel=1e-9)
+    assert abs(loads.tension) < 1e-9 * expected
+    assert loads.torque_bottom == pytest.approx(-expected, rel=1e-9)
+
+
+def _greenhill_torque(elements_per_coil):
+    rod = _rod(geometry={"radius": 0.0, "coils": 4.0},
+               rod={"elements_per_coil": elements_per_coil})
+    length, n0 = rod.length, 4.0
+    frac = np.clip((rod.s_nodes[:-1] + rod.h / 2) / length, 0.0, 1.0)  # edge midpoints
+
+    def lowest(phi):
+        x = rod.natural_state()
+        x[rod._theta] += phi * frac  # the exact uniformly twisted equilibrium
+        x[rod.clamped] = rod.clamp_values(n0 + phi / (2 * math.pi), length)
+        h = rod.hessian(x)[rod.free][:, rod.free].toarray()
+        return scipy.linalg.eigh(h, eigvals_only=True, subset_by_index=[0, 0])[0]
+
+    phi_c = brentq(lowest, 10.0, 16.0, xtol=1e-8)
+    return rod.stiffness.twisting * phi_c / length * length / rod.stiffness.bending
+
+
+def test_greenhill_buckling_torque_converges_at_second_order():
+    """A clamped straight rod under twist at T = 0 loses stability at M L/B = 2·4.4934
+    (4.4934 the first positive root of tan x = x; Greenhill). Measured with 40 and 80
+    elements: 8.784 and 8.934 (errors 2.3% and 0.59%, ratio 3.8): second order."""
+    exact = 2 * 4.493409457909064
+    m10, m20 = _greenhill_torque(10), _greenhill_torque(20)
+    e10, e20 = exact - m10, exact - m20
+    assert abs(e20) / exact < 0.01  # 80 elements: within 1%
+    assert 3.3 < e10 / e20 < 4.7  # second order (measured 3.8)
+
+
+def test_loads_are_the_derivatives_of_the_energy():
+    """dE = 2π M dn + T dz (conventions.md) by central differences of equilibrium
+    energies; 1e-5 relative covers the Newton tolerance and the O(δ²) truncation."""
+    rod = _short_helix(epc=10)
+    geo = case_from_dict({"geometry": {"coils": 2.0}}).geometry
+    n1, z1 = geo.coils - 0.4, 0.6 * rod.length
+    x = _walk(rod, rod.natural_state(), (geo.coils, geo.z0), (n1, z1), 24)
+    loads = rod.loads(x, rod.gradient(x))
+    dn, dz = 1e-4, 1e-3
+    m_fd = (rod.energy(_newton(rod, x, n1 + dn, z1))
+            - rod.energy(_newton(rod, x, n1 - dn, z1))) / (2 * dn) / (2 * math.pi)
+    t_fd = (rod.energy(_newton(rod, x, n1, z1 + dz))
+            - rod.energy(_newton(rod, x, n1, z1 - dz))) / (2 * dz)
+    assert loads.torque == pytest.approx(m_fd, rel=1e-5)
+    assert loads.tension == pytest.approx(t_fd, rel=1e-5)
+    assert loads.tension > 0  # stretched beyond z0: the mandrel pulls
+    # the bottom mandrel balances the top one (global equilibrium)
+    assert loads.torque_bottom == pytest.approx(-loads.torque, rel=1e-6)
+    assert loads.tension_bottom == pytest.approx(-loads.tension, rel=1e-6)
+
+
+def test_inextensible_limit():
+    """The loads converge as 1/K when the stretching stiffness K grows: the change from
+    K to 10K falls ≈10× per decade; from the default 100·EA to 1000·EA it was measured
+    1.4e-3 of M and 2.9e-4 of T on this state, so 2e-3 bounds the default's error."""
+    geo = case_from_dict({"geometry": {"coils": 2.0}}).geometry
+    out = []
+    for factor in (10.0, 100.0, 1000.0):
+        rod = _short_helix(epc=8, stretch_factor=factor)
+        x = _walk(rod, rod.natural_state(), (geo.coils, geo.z0),
+                  (geo.coils - 0.3, 0.7 * rod.length), 20)
+        ld = rod.loads(x, rod.gradient(x))
+        out.append((ld.torque, ld.tension))
+    out = np.array(out)
+    d1, d2 = np.abs(out[1] - out[0]), np.abs(out[2] - out[1])
+    assert np.all(d1 / d2 > 5) and np.all(d1 / d2 < 20)
+    assert np.all(d2 / np.abs(out[2]) < 2e-3)
+
+
+def test_write_rod_results_with_the_shared_follower(tmp_path):
+    """A short protocol through solver.path: files, columns, shapes, and the energy
+    balance ΔE = ∫ 2π M dn + T dz along the (snap-free) path, trapezoidal rule; its
+    error is O(step²) of the path — 1% of the work covers it."""
+    from kirchhoff.rod import write_rod_results
+    from kirchhoff.rod_output import ROD_COLUMNS
+
+    case = case_from_dict({
+        "geometry": {"coils": 2.0},
+        "rod": {"elements_per_coil": 8},
+        "protocol": {"path": [[2.0, 0.5], [1.7, 0.5]], "max_step": 0.02},
+        "output": {"vtu_every": 5},
+    })
+    paths = write_rod_results(case, tmp_path)
+    assert [p.name for p in paths] == ["rod.csv", "rod.pvd"]
+    lines = (tmp_path / "rod.csv").read_text().strip().split("\n")
+    assert tuple(lines[0].split(",")) == ROD_COLUMNS
+    rows = [dict(zip(ROD_COLUMNS, line.split(","), strict=True)) for line in lines[1:]]
+    n = np.array([float(r["n"]) for r in rows])
+    z = np.array([float(r["z"]) for r in rows])
+    m = np.array([float(r["torque"]) for r in rows])
+    t = np.array([float(r["tension"]) for r in rows])
+    e = np.array([float(r["energy"]) for r in rows])
+    assert {r["state"] for r in rows} == {"+"} and all(r["event"] == "" for r in rows)
+    work = np.sum(0.5 * (2 * np.pi * (m[1:] + m[:-1]) * np.diff(n) + (t[1:] + t[:-1])
+                         * np.diff(z)))
+    assert e[-1] - e[0] == pytest.approx(work, rel=1e-2)
+    assert n[-1] == pytest.approx(1.7) and z[-1] == pytest.approx(0.5 * case.geometry.length)
+    frames = ET.parse(tmp_path / "rod.pvd").getroot().findall(".//DataSet")
+    assert frames and (tmp_path / frames[-1].get("file")).exists()
+    piece = ET.parse(tmp_path / frames[-1].get("file")).getroot().find(".//Piece")
+    names = {a.get("Name") for a in piece.find("PointData")}
+    assert {"radius", "handedness", "arclength"} <= names
+    # 16 elements: the two clamped sections and the 16 nodes between them (h/2 inside)
+    assert int(piece.get("NumberOfPoints")) == 2 * 8 + 2
