@@ -24,6 +24,16 @@ EVENT_MARK = {"injection": ("v", "injection"), "absorption": ("^", "absorption")
               "snap": ("x", "snap")}
 
 
+def _save(fig, axes, path: Path) -> Path:
+    """Grid the axes, lay out, write the PNG and free the figure."""
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
 def unwinding_rows(table: dict, z_final: float, rtol: float = 1e-6) -> np.ndarray:
     """Indices of the rows at the final height (the unwinding stage of the protocol)."""
     z = table["z"]
@@ -81,13 +91,7 @@ def plot_loads(case, tables: dict, out: Path) -> Path:
         f"(n0 = {g.coils:g}, z0/L = {g.z0 / g.length:.3f}, R0 = {g.radius:g} mm, "
         f"d = {g.thickness:g} mm)", fontsize=10)
     ax_m.legend(fontsize=8, loc="best")
-    for ax in (ax_t, ax_m):
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = out / "loads.png"
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _save(fig, (ax_t, ax_m), out / "loads.png")
 
 
 def plot_chirality(case, tables: dict, out: Path) -> Path:
@@ -121,13 +125,7 @@ def plot_chirality(case, tables: dict, out: Path) -> Path:
     ax_s.set_xlabel("winding number n (turns)")
     ax_s.invert_xaxis()
     ax_a.legend(fontsize=8)
-    for ax in (ax_a, ax_s):
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = out / "chirality.png"
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _save(fig, (ax_a, ax_s), out / "chirality.png")
 
 
 def plot_energy(case, tables: dict, out: Path) -> Path:
@@ -148,13 +146,8 @@ def plot_energy(case, tables: dict, out: Path) -> Path:
     ax.set_title(f"Stored elastic energy along the unwinding at z/L = {z_final / g.length:.3g}"
                  "  (▽ injection, △ absorption)", fontsize=10)
     ax.invert_xaxis()
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / "energy.png"
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _save(fig, (ax,), out / "energy.png")
 
 
 def snap_points(table: dict, n0: float, length: float) -> list[tuple[str, float, float]]:
@@ -209,15 +202,10 @@ def plot_phase_diagram(case, tables: dict, phase: dict | None, out: Path) -> Pat
     ax.set_ylabel("z / L (height over arclength)")
     ax.set_xlim(-1.05, 1.05)
     ax.set_ylim(0, 1)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2,
               frameon=False)
     ax.set_title(f"Phase diagram, z0/L = {g.z0 / g.length:.3f}, n0 = {g.coils:g}", fontsize=10)
-    fig.tight_layout()
-    path = out / "phase_diagram_models.png"
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _save(fig, (ax,), out / "phase_diagram_models.png")
 
 
 def plot_traction_check(case, history: dict, out: Path) -> Path:
@@ -231,7 +219,6 @@ def plot_traction_check(case, history: dict, out: Path) -> Path:
         ax.plot(step, history[load + "_traction"], "--", color="k", lw=1.0,
                 label="traction ∫P·N dA, top face")
         ax.set_ylabel(unit)
-        ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         scale = np.nanmax(np.abs(history[load])) or 1.0
         rel = (np.asarray(history[load + "_traction"]) - np.asarray(history[load])) / scale
@@ -244,12 +231,7 @@ def plot_traction_check(case, history: dict, out: Path) -> Path:
     axes[2].axhline(-1, color="r", lw=0.6, ls="--")
     axes[2].set_ylabel("difference (%)")
     axes[2].set_xlabel("state (step of the protocol; dotted: snaps)")
-    axes[2].grid(alpha=0.3)
     axes[2].legend(fontsize=8)
     axes[0].set_title("FE clamp loads: reactions vs traction integral (mesh-quality "
                       "indicator; dashed red: ±1 %)", fontsize=10)
-    fig.tight_layout()
-    path = out / "traction_check.png"
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _save(fig, axes, out / "traction_check.png")
