@@ -83,6 +83,7 @@ def prepare_results(cdir: CaseDir, files: list[str], resume: bool, overwrite: bo
         raise CaseError("--resume and --overwrite exclude each other: choose one")
     present = [f for f in files if (cdir.results / f).exists()]
     if resume:
+        ensure_dir(cdir.results)
         return bool(present)
     if present and not overwrite:
         raise CaseError(

@@ -129,8 +129,9 @@ def _dask_client(scheduler: str | None, workers: int, say: Say):
             cluster.close()
 
 
-def _run_tasks(client, tasks: list[dict], say: Say) -> dict[str, dict]:
-    """Submit one task per variant and collect the results as they finish (any order)."""
+def _run_tasks(client, tasks: list[dict], say: Say, results: dict[str, dict]) -> None:
+    """Submit one task per variant and collect the results into ``results`` as they finish
+    (any order); on an interrupt the unfinished tasks are cancelled."""
     from distributed import as_completed
 
     futures = {}
@@ -139,7 +140,6 @@ def _run_tasks(client, tasks: list[dict], say: Say) -> dict[str, dict]:
         fut = client.submit(run_variant, t, key=f"helixfem-sweep-{t['name']}-{token}",
                             pure=False, retries=0)
         futures[fut] = t["name"]
-    results: dict[str, dict] = {}
     try:
         for k, fut in enumerate(as_completed(list(futures)), start=1):
             name = futures[fut]
@@ -157,7 +157,6 @@ def _run_tasks(client, tasks: list[dict], say: Say) -> dict[str, dict]:
     except KeyboardInterrupt:
         client.cancel(list(futures))
         raise
-    return results
 
 
 # ---------------------------------------------------------------------------- gather
@@ -306,8 +305,14 @@ def run_sweep(sweep_file, scheduler: str | None = None, workers: int = 2,
         say(f"sweep: {len(finished)} variant(s) already finished, skipped")
     results: dict[str, dict] = {}
     if tasks:
-        with _dask_client(scheduler, workers, say) as client:
-            results = _run_tasks(client, tasks, say)
+        try:
+            with _dask_client(scheduler, workers, say) as client:
+                _run_tasks(client, tasks, say, results)
+        except KeyboardInterrupt:
+            # What finished is gathered all the same; the rest is 'not run' and runs (a
+            # solve resumes) when the sweep is started again.
+            write_sweep_outputs(sweep, sweep_rows(sweep, results, finished), say)
+            raise
     else:
         say("sweep: nothing to run")
     rows = sweep_rows(sweep, results, finished)

@@ -76,3 +76,27 @@ def test_resume_and_overwrite_exclude_each_other(tmp_path):
     root = make_case(tmp_path / "c", "")
     code, out, err = run_cli("solve", root, "--resume", "--overwrite")
     assert code == 2
+
+
+def test_mesh_that_does_not_match_the_case(tmp_path):
+    """A mesh built from another case.toml is refused by solve, naming the mesh folder."""
+    root = make_case(tmp_path / "c", "[geometry]\ncoils = 1.5\n[mesh]\norder = 1\n"
+                     "core_divisions = 1\nelements_per_coil = 6\n")
+    code, out, err = run_cli("mesh", root)
+    assert code == 0, err
+    (root / "case.toml").write_text("[geometry]\ncoils = 2.0\n[mesh]\norder = 1\n"
+                                    "core_divisions = 1\nelements_per_coil = 6\n")
+    code, out, err = run_cli("solve", root)
+    assert code == 2 and "mesh" in err and "does not match" in err.replace("was not built",
+                                                                           "does not match")
+    assert "Traceback" not in err and not (root / "results" / "history.csv").exists()
+
+
+def test_unwritable_results_location(tmp_path):
+    """results/ that cannot be created (a file is in the way) is one clear error, even as
+    root, for whom permission bits do not stop a write."""
+    root = make_case(tmp_path / "c", "[geometry]\ncoils = 1.5\n")
+    (root / "results").write_text("not a folder")
+    code, out, err = run_cli("kirchhoff", root)
+    assert code == 2 and "results" in err and "Traceback" not in err
+    assert (root / "results").read_text() == "not a folder"
