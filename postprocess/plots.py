@@ -40,6 +40,18 @@ def unwinding_rows(table: dict, z_final: float, rtol: float = 1e-6) -> np.ndarra
     return np.flatnonzero(np.abs(z - z_final) <= rtol * max(abs(z_final), 1.0))
 
 
+def _model_rows(tables: dict, z_final: float, column: str):
+    """(key, table, rows at the final height) of each model whose table has ``column``,
+    in drawing order (biphasic under the rod under the FE)."""
+    for key in ("biphasic", "rod", "fe"):
+        t = tables.get(key)
+        if t is None or column not in t:
+            continue
+        rows = unwinding_rows(t, z_final)
+        if rows.size:
+            yield key, t, rows
+
+
 def _events(table: dict, rows: np.ndarray):
     ev = table.get("event")
     if ev is None:
@@ -58,13 +70,7 @@ def plot_loads(case, tables: dict, out: Path) -> Path:
     g = case.geometry
     z_final = case.protocol.waypoints(g)[-1][1] * g.length
     fig, (ax_t, ax_m) = plt.subplots(2, 1, figsize=(7.5, 7.5), sharex=True)
-    for key in ("biphasic", "rod", "fe"):
-        t = tables.get(key)
-        if t is None or "n" not in t:
-            continue
-        rows = unwinding_rows(t, z_final)
-        if rows.size == 0:
-            continue
+    for key, t, rows in _model_rows(tables, z_final, "n"):
         x = t["n"][rows]
         ax_t.plot(x, t["tension"][rows], **STYLE[key])
         ax_m.plot(x, t["torque"][rows], **STYLE[key])
@@ -99,13 +105,7 @@ def plot_chirality(case, tables: dict, out: Path) -> Path:
     g = case.geometry
     z_final = case.protocol.waypoints(g)[-1][1] * g.length
     fig, (ax_a, ax_s) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
-    for key in ("biphasic", "rod", "fe"):
-        t = tables.get(key)
-        if t is None or "alpha" not in t:
-            continue
-        rows = unwinding_rows(t, z_final)
-        if rows.size == 0:
-            continue
+    for key, t, rows in _model_rows(tables, z_final, "alpha"):
         ax_a.plot(t["n"][rows], t["alpha"][rows], **STYLE[key])
         if "perversion" in t and np.isfinite(t["perversion"][rows]).any():
             ax_s.plot(t["n"][rows], t["perversion"][rows], ".", ms=3,
@@ -133,14 +133,9 @@ def plot_energy(case, tables: dict, out: Path) -> Path:
     g = case.geometry
     z_final = case.protocol.waypoints(g)[-1][1] * g.length
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
-    for key in ("biphasic", "rod", "fe"):
-        t = tables.get(key)
-        if t is None or "energy" not in t:
-            continue
-        rows = unwinding_rows(t, z_final)
-        if rows.size:
-            ax.plot(t["n"][rows], t["energy"][rows], **STYLE[key])
-            _mark_events(ax, t, rows, "energy", STYLE[key]["color"])
+    for key, t, rows in _model_rows(tables, z_final, "energy"):
+        ax.plot(t["n"][rows], t["energy"][rows], **STYLE[key])
+        _mark_events(ax, t, rows, "energy", STYLE[key]["color"])
     ax.set_xlabel("winding number n (turns)")
     ax.set_ylabel("stored energy E (N·mm = mJ)")
     ax.set_title(f"Stored elastic energy along the unwinding at z/L = {z_final / g.length:.3g}"
