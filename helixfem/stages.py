@@ -97,22 +97,18 @@ def kirchhoff_stage(case_path, overwrite: bool = False, say: Say = print) -> lis
     cdir, case = open_case(case_path)
     t0 = time.monotonic()
     from kirchhoff.biphasic import write_biphasic_results
+    from kirchhoff.rod import write_rod_results
     from postprocess.biphasic_plots import plot_biphasic
 
+    if (cdir.results / "rod.csv").exists() and not overwrite:
+        raise CaseError(
+            f"'{cdir.results / 'rod.csv'}' exists: pass --overwrite to recompute the rod model"
+        )
     ensure_dir(cdir.results)
     ensure_dir(cdir.plots)
     written = list(write_biphasic_results(case, cdir.results))
     written += plot_biphasic(case, cdir.results, cdir.plots)
-    try:
-        from kirchhoff.rod import write_rod_results
-    except ImportError:
-        write_rod_results = None
-    if write_rod_results is not None:
-        if (cdir.results / "rod.csv").exists() and not overwrite:
-            raise CaseError(
-                f"'{cdir.results / 'rod.csv'}' exists: pass --overwrite to recompute the rod model"
-            )
-        written += write_rod_results(case, cdir.results)
+    written += write_rod_results(case, cdir.results)
     for p in written:
         say(f"kirchhoff: wrote {p}")
     record_stage(cdir.run_json, case, "kirchhoff",

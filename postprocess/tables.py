@@ -7,14 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from solver.output import complete_lines
+
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:
     """Columns of a CSV file: numeric columns as float arrays (NaN for empty cells),
     the others (``state``, ``event``) as arrays of strings. A torn last line is dropped."""
-    text = Path(path).read_text(encoding="utf-8")
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]
-    rows = list(csv.reader(text.splitlines()))
+    rows = list(csv.reader(complete_lines(Path(path).read_text(encoding="utf-8")).splitlines()))
     if not rows:
         return {}
     header, body = rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]

@@ -97,12 +97,16 @@ class HistoryFile:
             os.fsync(fh.fileno())
 
 
-def read_history(path: str | Path) -> list[dict]:
-    """Rows of a history CSV as dicts of strings; a torn last line (no newline) is dropped."""
-    text = Path(path).read_text(encoding="utf-8")
+def complete_lines(text: str) -> str:
+    """``text`` without a torn last line (one a kill cut before its newline)."""
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
-    return list(csv.DictReader(io.StringIO(text)))
+    return text
+
+
+def read_history(path: str | Path) -> list[dict]:
+    """Rows of a history CSV as dicts of strings; a torn last line is dropped."""
+    return list(csv.DictReader(io.StringIO(complete_lines(Path(path).read_text("utf-8")))))
 
 
 def truncate_history(path: str | Path, n_rows: int) -> None:

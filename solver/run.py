@@ -171,15 +171,11 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     history = HistoryFile(cdir.history, append=resuming)
     rows = len(read_history(cdir.history)) if resuming else 0
 
-    total = sum(np.hypot((b[0] - a[0]) / abs(case.geometry.coils),
-                         (b[1] - a[1]) / case.geometry.length)
-                for a, b in zip(waypoints[:-1], waypoints[1:], strict=True))
-    done_before = [0.0]
-    seg_len = [float(np.hypot((b[0] - a[0]) / abs(case.geometry.coils),
-                              (b[1] - a[1]) / case.geometry.length))
-               for a, b in zip(waypoints[:-1], waypoints[1:], strict=True)]
-    for s in seg_len[:-1]:
-        done_before.append(done_before[-1] + s)
+    # path length in the normalised plane (n/|n0|, z/L), per segment, for the progress bar
+    pts = np.asarray(waypoints, dtype=float) / [abs(case.geometry.coils), case.geometry.length]
+    seg_len = np.hypot(*np.diff(pts, axis=0).T)
+    done_before = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]])
+    total = float(seg_len.sum())
     bar = ProgressBar("solve", stream=progress_stream)
 
     def on_step(record: StepRecord) -> None:
