@@ -25,7 +25,13 @@ states, hence for predictors and stability checks), or when no pressure is large
 max |p_h| ≤ ``pressure_below``·μ (then the exact Newton converges quadratically: the
 modified one would only converge linearly, which on a soft spring with reactions of
 1e-5 N stalled the line search at 3e-8 N); otherwise it is the Hessian without the
-pressure's geometric stiffness. ``tangent="exact"`` always gives d²Π/du².
+pressure's geometric stiffness. pressure_below = 2: the equilibria of the ci rod at
+z = 0.82 L carry max |p_h| ≈ 0.21 μ, its unwinding predictors 2.5–30 μ; after one
+modified iteration the pressures are back near the physical ones and the exact
+tangent takes over. With 0.1 (below the physical pressures) the modified tangent was
+kept down to ‖g_f‖ ~ 1e-2 N, where it stalls (convergence factor ~0.99 per iteration):
+20 of the first 63 steps of the ci run failed and were cut, against 4 with 2.
+``tangent="exact"`` always gives d²Π/du².
 
 Clamps (conventions.md): every dof of the 'bottom' and 'top' node groups is clamped.
 The bottom face is fixed (u = 0); the top face moves rigidly, x = Rz(φ)·X + w·e_z with
@@ -43,6 +49,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from solver import assembly as asm
+from solver import chart
 from solver import material as mat
 from solver.model import Chirality, Loads
 
@@ -67,7 +74,7 @@ class FERod:
 
     def __init__(self, rod_mesh, geometry, material, quadrature_order: int = 0,
                  chunk: int = asm.DEFAULT_CHUNK, skfem_mesh=None, tangent: str = "auto",
-                 exact_below: float = 1e-2, pressure_below: float = 0.1):
+                 exact_below: float = 1e-2, pressure_below: float = 2.0):
         self.rod_mesh = rod_mesh
         self.geometry = geometry
         self.material = material
@@ -118,6 +125,31 @@ class FERod:
     def positions(self, x: np.ndarray) -> np.ndarray:
         """Current node positions X + u, (N, 3) mm."""
         return self.reference + np.asarray(x).reshape(-1, 3)
+
+    # ------------------------------------------------------------------ predictor chart
+    # (optional ClampedModel extension, solver/model.py): the path follower extrapolates
+    # in cylindrical coordinates about the helix axis, see solver/chart.py
+    @property
+    def _axis_radius(self) -> float:
+        """mm: nodes nearer the axis than this keep Cartesian increments."""
+        return 0.25 * self.geometry.thickness
+
+    def chart_increment(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """Linearised cylindrical increment (dr, dθ, dz) per node of dof increments dx."""
+        dq = chart.cylindrical_increment(self.positions(x), np.asarray(dx).reshape(-1, 3),
+                                         self._axis_radius)
+        return dq.ravel()
+
+    def chart_difference(self, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
+        """(r, θ, z) of the nodes in x_to minus those in x_from (θ wrapped)."""
+        return chart.cylindrical_difference(self.positions(x_from), self.positions(x_to),
+                                            self._axis_radius).ravel()
+
+    def chart_move(self, x: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The dof vector whose nodes are those of x moved by cylindrical increments dq."""
+        p = chart.cylindrical_move(self.positions(x), np.asarray(dq).reshape(-1, 3),
+                                   self._axis_radius)
+        return (p - self.reference).ravel()
 
     # ------------------------------------------------------------------ energy
     def _evaluate(self, x: np.ndarray, level: int) -> dict:

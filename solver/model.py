@@ -78,6 +78,14 @@ class ClampedModel(Protocol):
         ...
 
 
+# Optional: a model may also define a chart in which the path follower's predictor
+# extrapolates (solver/path.py, _predict), three methods on dof vectors:
+#   chart_increment(x, dx) -> dq      linearised chart increment of dx at x
+#   chart_difference(xa, xb) -> dq    chart coordinates of xb minus those of xa
+#   chart_move(x, dq) -> x'           x moved by dq in the chart (inverse of the above)
+# The FE rod uses cylindrical coordinates about the helix axis (solver/chart.py).
+
+
 def free_dofs(model: ClampedModel) -> np.ndarray:
     """The dofs that the clamps leave free, sorted."""
     mask = np.ones(model.n_dofs, dtype=bool)

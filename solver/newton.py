@@ -45,6 +45,7 @@ __all__ = [
 _EPS = np.finfo(float).eps
 
 
+
 @dataclass(frozen=True)
 class NewtonControls:
     """Settings of the nonlinear solvers.
@@ -58,6 +59,10 @@ class NewtonControls:
     armijo            sufficient-decrease constant of the line search.
     max_backtracks    halvings of the step in the line search (2^-10 ≈ 1e-3 by default).
     descent_iterations  iteration budget of :func:`minimize_energy` (a snap can travel far).
+    stall_iterations  :func:`newton_solve` gives up ('diverging') after this many
+                      iterations in a row that did not halve the residual, while it is
+                      > 1e4× the tolerance; 0 never. For a path follower, whose cut step
+                      is cheaper than a slow Newton (the path sets 3).
     """
 
     tolerance: float = 1e-8
@@ -67,6 +72,7 @@ class NewtonControls:
     armijo: float = 1e-4
     max_backtracks: int = 10
     descent_iterations: int = 1000
+    stall_iterations: int = 0
 
 
 @dataclass
@@ -189,12 +195,19 @@ def newton_solve(
 ) -> NewtonResult:
     """Newton's method on the free dofs of ``model`` from ``x0`` (clamps as set in x0).
 
-    Each iteration factorises H_ff and takes p = −H_ff⁻¹ g_f, then backtracks (halving):
+    Each Newton iteration factorises H_ff and takes p = −H_ff⁻¹ g_f, then backtracks
+    (halving):
     - on the energy (Armijo, E(x+αp) ≤ E + c α g·p) when p is a descent direction whose
       predicted decrease is above the energy's round-off level;
     - otherwise on the residual (‖g_f(x+αp)‖² ≤ (1 − 2cα)‖g_f‖²): near convergence the
       energy is flat to round-off, and on an indefinite tangent p need not descend.
-    A trial with E = inf or NaN (an inverted element) is always rejected.
+    A trial with E = inf or NaN (an inverted element) is always rejected. With
+    ``controls.stall_iterations`` = k > 0, Newton gives up early ('diverging') after k
+    iterations in a row that did not halve the residual while it is far from the
+    tolerance: a step too long for its predictor, which a path follower then cuts,
+    costs k + 1 factorisations instead of max_iterations (measured on the ci rod with
+    k = 3: the failed unwinding steps stalled at ‖g_f‖ ~ 1e-2 N from the second
+    iteration on and used all 20).
     """
     blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
     f = blocks.free
@@ -208,39 +221,51 @@ def newton_solve(
     residuals: list[float] = []
     backtracks = 0
     iterations = 0
+
+    def result(converged: bool, reason: str) -> NewtonResult:
+        return NewtonResult(x, converged, iterations, reason, residuals, scale, e, g,
+                            backtracks)
+
     while True:
         r = float(np.linalg.norm(g[f]))
         scale = _scale(g, blocks, controls)
         residuals.append(r)
         done = _converged(residuals, scale, controls)
         if done:
-            return NewtonResult(x, True, iterations, done, residuals, scale, e, g, backtracks)
+            return result(True, done)
         if iterations >= controls.max_iterations:
-            return NewtonResult(x, False, iterations, "max_iterations", residuals, scale, e, g,
-                                backtracks)
+            return result(False, "max_iterations")
+        if _diverging(residuals, scale, controls):
+            return result(False, "diverging")
         h_ff, _ = blocks.split(model.hessian(x))
         if r <= _roundoff_level(h_ff, x):
-            return NewtonResult(x, True, iterations, "roundoff", residuals, scale, e, g,
-                                backtracks)
+            return result(True, "roundoff")
         iterations += 1
         factor = _try_factorize(h_ff, linear_solver)
         if factor is None:
-            return NewtonResult(x, False, iterations, "singular", residuals, scale, e, g,
-                                backtracks)
+            return result(False, "singular")
         p = -np.asarray(factor.solve(g[f]), dtype=float)
         if not np.all(np.isfinite(p)):
-            return NewtonResult(x, False, iterations, "nan", residuals, scale, e, g, backtracks)
+            return result(False, "nan")
         step = _line_search(model, x, e, g, p, f, controls)
         if step is None:
             # no trial lowers the merit: at a round-off floor that is stagnation
             near = r <= controls.stagnation_ratio * controls.tolerance * scale
-            reason = "stagnated" if near else "line_search"
-            return NewtonResult(x, near, iterations, reason, residuals, scale, e, g,
-                                backtracks)
+            return result(near, "stagnated" if near else "line_search")
         x, e, g, halvings = step
         backtracks += halvings
         if not np.all(np.isfinite(g)):
-            return NewtonResult(x, False, iterations, "nan", residuals, scale, e, g, backtracks)
+            return result(False, "nan")
+
+
+def _diverging(residuals: list[float], scale: float, controls: NewtonControls) -> bool:
+    """stall_iterations iterations without halving the residual, far (> 1e4×) from the
+    tolerance: quadratic convergence is not in sight."""
+    k = controls.stall_iterations
+    last = residuals[-(k + 1):]
+    return (k > 0 and len(last) == k + 1
+            and all(b > 0.5 * a for a, b in zip(last[:-1], last[1:], strict=True))
+            and last[-1] > 1e4 * controls.tolerance * scale)
 
 
 def _converged(residuals: list[float], scale: float, controls: NewtonControls,

@@ -25,7 +25,7 @@ HISTORY_COLUMNS = (
     "step", "stage", "n", "z", "z_over_L",
     "torque", "tension", "torque_bottom", "tension_bottom",
     "torque_traction", "tension_traction",
-    "energy", "alpha", "perversion", "perversions",
+    "energy", "alpha", "perversion", "perversions", "contact_gap",
     "iterations", "min_eigenvalue", "event",
 )  # fmt: skip
 
@@ -77,17 +77,36 @@ def format_value(value) -> str:
 
 
 class HistoryFile:
-    """Append-only CSV of converged states with a fixed header; each row hits the disk."""
+    """Append-only CSV of converged states with a fixed header; each row hits the disk.
+
+    Appending to a file written before a column was added (its header is the current
+    columns with some left out, in the same order) first rewrites it, atomically, with
+    the current header and those cells empty, so that a run started by an older version
+    resumes; any other header is refused.
+    """
 
     def __init__(self, path: str | Path, columns=HISTORY_COLUMNS, append: bool = False):
         self.path = Path(path)
         self.columns = tuple(columns)
         if append and self.path.exists():
-            header = self.path.read_text(encoding="utf-8").split("\n", 1)[0]
-            if tuple(header.split(",")) != self.columns:
-                raise ValueError(f"{self.path}: header {header!r} differs from {self.columns}")
+            text = complete_lines(self.path.read_text(encoding="utf-8"))
+            header = tuple(text.split("\n", 1)[0].split(","))
+            if header != self.columns:
+                if not _older_header(header, self.columns):
+                    raise ValueError(f"{self.path}: header {','.join(header)!r} differs from "
+                                     f"{self.columns}")
+                self._upgrade(text)
         else:
             atomic_write_text(self.path, ",".join(self.columns) + "\n")
+
+    def _upgrade(self, text: str) -> None:
+        # the cells are copied as text, so the old rows stay bit-exact
+        rows = csv.DictReader(io.StringIO(text))
+        out = io.StringIO()
+        out.write(",".join(self.columns) + "\n")
+        for row in rows:
+            out.write(",".join(row.get(c) or "" for c in self.columns) + "\n")
+        atomic_write_text(self.path, out.getvalue())
 
     def append(self, row: dict) -> None:
         line = ",".join(format_value(row.get(c)) for c in self.columns) + "\n"
@@ -95,6 +114,12 @@ class HistoryFile:
             fh.write(line)
             fh.flush()
             os.fsync(fh.fileno())
+
+
+def _older_header(header: tuple, columns: tuple) -> bool:
+    """``header`` is ``columns`` with some columns left out (same order, none unknown)."""
+    it = iter(columns)
+    return len(header) < len(columns) and all(c in it for c in header)
 
 
 def complete_lines(text: str) -> str:

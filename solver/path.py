@@ -109,7 +109,7 @@ class PathControls:
     predictor: str = "linear"
     jump_tolerance: float = 0.2
     release_tolerance: float = 1e-9
-    newton: NewtonControls = field(default_factory=NewtonControls)
+    newton: NewtonControls = field(default_factory=lambda: NewtonControls(stall_iterations=3))
 
     def __post_init__(self):
         if not 0 < self.min_step <= self.initial_step <= self.max_step:
@@ -138,7 +138,8 @@ def controls_from_case(case, **overrides) -> PathControls:
         z_scale=g.length,
         length_scale=max(g.radius, g.thickness),
         predictor=getattr(s, "predictor", "linear"),
-        newton=NewtonControls(tolerance=s.tolerance, max_iterations=s.max_iterations),
+        newton=NewtonControls(tolerance=s.tolerance, max_iterations=s.max_iterations,
+                              stall_iterations=3),
     )
     base.update(overrides)
     return PathControls(**base)
@@ -385,12 +386,18 @@ def _predict(model, state: _State, stage: int, arc_new: float, n: float, z: floa
     on the FE rod (hex8, 1.5 coils, unwinding steps of 0.0075 turns): initial residual
     16.7 N with 'linear' (its error is the O(h²) rigid-rotation term times the bulk
     modulus), 0.10 N with 'quadratic'; Newton iterations 9–13 → 3.
+
+    A model with a chart (chart_increment / chart_difference / chart_move, see
+    solver/model.py) has both extrapolations done in its coordinates instead of the
+    dofs': the FE rod's cylindrical ones make a rotation about the axis exact, which
+    removes the O(h³) bulk error the quadratic one still leaves (solver/chart.py).
     """
     y = set_clamps(model, state.x, n, z)
     if controls.predictor == "none" or state.lin.factor is None:
         return y
     f, c = blocks.free, blocks.clamped
     solve = state.lin.factor.solve
+    charted = hasattr(model, "chart_move")
     if (controls.predictor == "quadratic" and state.x_previous is not None
             and state.stage == stage):
         h, h_p = arc_new - state.arc, state.arc - state.arc_previous
@@ -405,11 +412,36 @@ def _predict(model, state: _State, stage: int, arc_new: float, n: float, z: floa
         t = -np.asarray(solve(state.lin.h_fc @ velocity), dtype=float)
         q = (state.x_previous[f] - state.x[f] + h_p * t) / h_p**2
         y[f] = state.x[f] + h * t + h * h * q
+        if not charted:
+            return y
+        rate = np.zeros(model.n_dofs)
+        rate[f], rate[c] = t, velocity
+        tq = model.chart_increment(state.x, rate)
+        q = (model.chart_difference(state.x, state.x_previous) + h_p * tq) / h_p**2
+        in_chart = y.copy()
+        in_chart[f] = model.chart_move(state.x, h * tq + h * h * q)[f]
+        return _lower_energy(model, y, in_chart)
+    dx = y - state.x
+    dx[f] = -np.asarray(solve(state.gradient[f] + state.lin.h_fc @ dx[c]), dtype=float)
+    y[f] = state.x[f] + dx[f]
+    if not charted:
         return y
-    dc = y[c] - state.x[c]
-    rhs = state.gradient[f] + state.lin.h_fc @ dc
-    y[f] = state.x[f] - np.asarray(solve(rhs), dtype=float)
-    return y
+    in_chart = y.copy()
+    in_chart[f] = model.chart_move(state.x, model.chart_increment(state.x, dx))[f]
+    return _lower_energy(model, y, in_chart)
+
+
+def _lower_energy(model, y_a: np.ndarray, y_b: np.ndarray) -> np.ndarray:
+    """The predictor of lower energy. Both have the clamps of the new state, where the
+    equilibrium sought is the energy's minimum: the lower one is nearer to it in the
+    energy norm. Why choose: measured on the 3-coil ci rod, the cylindrical chart cuts
+    the predictor residual 5× in the unwinding (1.13 N against 5.53 N at steps of
+    0.012 turns) but doubles to decuples it in the stretch at fixed n (12 N against
+    7 N at Δz = 0.04 L): the stretching sections tilt about radial axes, which no
+    cylindrical coordinate makes linear. An energy evaluation costs ~1/15 of a
+    tangent."""
+    e_a, e_b = float(model.energy(y_a)), float(model.energy(y_b))
+    return y_b if e_b < e_a or not math.isfinite(e_a) else y_a
 
 
 def _advance(model, state, segments, controls, blocks, linear_solver, stability, amplitude,

@@ -57,8 +57,10 @@ class SolveReport:
 # ---------------------------------------------------------------------------- rows
 
 
-def history_row(record: StepRecord, length: float, chirality=None) -> dict:
-    """One history.csv row (columns of conventions.md) from a record; ``length`` = L, mm."""
+def history_row(record: StepRecord, length: float, chirality=None,
+                contact_gap: float | None = None) -> dict:
+    """One history.csv row (columns of conventions.md) from a record; ``length`` = L, mm;
+    ``contact_gap`` (mm, mesh.contact) left empty when None."""
     loads: Loads = record.loads
     row = {
         "step": record.step,
@@ -74,6 +76,7 @@ def history_row(record: StepRecord, length: float, chirality=None) -> dict:
         "iterations": record.iterations,
         "min_eigenvalue": record.min_eigenvalue,
         "event": record.event,
+        "contact_gap": contact_gap,
     }
     if chirality is not None:
         row["alpha"] = chirality.alpha
@@ -81,6 +84,17 @@ def history_row(record: StepRecord, length: float, chirality=None) -> dict:
         # conventions.md: the position of *the* perversion; with several, the first
         row["perversion"] = chirality.perversions[0] if chirality.perversions else None
     return row
+
+
+def centerline_gap(rod_mesh, stations, positions: np.ndarray, thickness: float) -> float:
+    """``contact_gap`` of a state (mesh.contact), mm: from the section centroids of the
+    current node positions (N, 3) mm, the centerline that the chirality also uses
+    (mesh.rodgeometry.section_centerline; ``stations`` computed once per mesh)."""
+    from mesh.contact import contact_gap
+    from mesh.rodgeometry import section_centerline
+
+    s, line = section_centerline(rod_mesh, positions, stations)
+    return contact_gap(line, s, thickness)
 
 
 def record_to_arrays(record: StepRecord, history_rows: int, frames: int) -> dict:
@@ -141,6 +155,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     """
     from helixfem.casedir import prepare_results
     from helixfem.progress import ProgressBar
+    from mesh.rodgeometry import section_stations
     from solver.frames import FrameWriter
     from solver.hyperelastic import FERod
     from solver.tractions import clamp_traction_loads
@@ -148,6 +163,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     resuming = prepare_results(cdir, RESULT_FILES, resume, overwrite)
     rod_mesh = load_or_build_mesh(case, cdir, say)
     model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order)
+    stations = section_stations(rod_mesh)  # once: the contact gap's centerline stations
     waypoints = waypoints_from_case(case)
     controls = controls_from_case(case)
     report = SolveReport()
@@ -181,7 +197,9 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     def on_step(record: StepRecord) -> None:
         nonlocal rows
         chir = model.chirality(record.x)
-        row = history_row(record, case.geometry.length, chir)
+        gap = centerline_gap(rod_mesh, stations, model.positions(record.x),
+                             case.geometry.thickness)
+        row = history_row(record, case.geometry.length, chir, gap)
         row.update(clamp_traction_loads(model, record.x))
         history.append(row)
         rows += 1

@@ -177,11 +177,21 @@ class SnapOutcome:
     rounds: int
 
 
+#: the relaxation along the critical mode stops once the energy has dropped this much
+#: relative to |E|: ~1e6 × the round-off of E, so the descent that takes over sees its
+#: decrease ratio clearly, and never climbs back to the saddle above. Following the
+#: constrained family further costs one constrained Newton solve per doubling of the
+#: amplitude (measured on the 3D ci rod at its injection: 214 s per side, for a drop of
+#: 2e-7 of E, when the descent does the rest anyway).
+RELAX_DROP = 1e-8
+
+
 def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, amplitude,
                       max_amplitude):
     """Follow the constrained minima x(ε) of E on mode·(x_f − x0_f) = sign·ε·|mode|², ε
-    doubling from ``amplitude``, while the energy falls; returns (E, x) of the lowest
-    one, or None when the first already fails to lower E(x0).
+    doubling from ``amplitude``, while the energy falls and until it has dropped by
+    RELAX_DROP·|E(x0)|; returns (ε, E, x) of the lowest one, or None when the first
+    already fails to lower E(x0).
 
     Along the family dE/dε = −μ|mode|² (μ the constraint's multiplier): it is left as
     soon as μ ≤ 0 (E rises beyond). Each constrained solve starts from the secant
@@ -190,6 +200,7 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
     f = blocks.free
     d = sign * mode
     e_best = float(model.energy(x0))
+    target = e_best - RELAX_DROP * max(abs(e_best), np.finfo(float).tiny)
     best = None
     x_prev, x, eps_prev, eps_cur = None, x0, 0.0, 0.0
     eps = amplitude
@@ -211,10 +222,11 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
             break
         best, e_best = res.x, res.energy
         x_prev, x, eps_prev, eps_cur = x, res.x, eps_cur, eps
-        if res.multiplier <= 0:  # E rises beyond: the minimum along the mode is passed
+        if res.multiplier <= 0 or e_best <= target:
+            # E rises beyond (the minimum along the mode is passed), or the drop is clear
             break
         eps = eps_cur + 2.0 * (eps_cur - eps_prev) if halvings else 2.0 * eps_cur
-    return None if best is None else (e_best, best)
+    return None if best is None else (eps_cur, e_best, best)
 
 
 def snap_to_stable(
@@ -233,16 +245,17 @@ def snap_to_stable(
 
     1. Along the critical ``mode`` (max-norm 1): follow the minima of E constrained to a
        growing mode amplitude ε = amplitude, 2·amplitude, … ≤ max_amplitude (default
-       1000·amplitude) while the energy falls (solver.newton.constrained_minimum), on
-       each side; a side is kept if its first step lowers E, both when they agree to
-       1e-10 (a symmetric bifurcation). Why constrained and not a straight move
+       1000·amplitude) while the energy falls, until it has dropped by RELAX_DROP·|E|
+       (solver.newton.constrained_minimum), on each side; the side that drops at the
+       smaller amplitude (then: lower) is kept, '+' on a tie (a symmetric bifurcation).
+       Why constrained and not a straight move
        x + ε·mode: on the clamped helix the critical mode is soft (λ ~ 1e-8 N/mm against
        1e-4 for the next, measured on the 3-coil Kirchhoff rod) and a straight move meets
        the stiff stretching modes at second order — the energy rises as ε⁴ beyond
        ε ~ 1e-5 mm, so no finite perturbation along the straight line lowers it, and a
        small one leaves the state inside the residual tolerance.
     2. From there, the Levenberg–Marquardt descent (solver.newton.minimize_energy) to an
-       unconstrained minimum; the lower of the sides tried is kept (+ on a tie).
+       unconstrained minimum; it only lowers E, so it cannot return to the saddle.
     3. If that minimum is unstable (a degenerate saddle), repeat from it along its own
        critical mode, up to ``max_rounds``.
     Returns None when no stable equilibrium was found.
@@ -260,11 +273,15 @@ def snap_to_stable(
                 relaxed = _relax_along_mode(model, x_cur, mode, sign, blocks, controls,
                                             linear_solver, amplitude, top)
                 if relaxed is not None:
-                    starts.append((relaxed[0], sign, relaxed[1]))
+                    starts.append((relaxed[0], relaxed[1], sign, relaxed[2]))
         if not starts:
-            starts = [(e0, 1, x_cur)]
-        starts.sort(key=lambda t: (t[0], -t[1]))
-        noise = 1e-10 * max(abs(e0), abs(starts[0][0]))
+            starts = [(0.0, e0, 1, x_cur)]
+        # descend from the side where the energy falls faster (the one the rod takes):
+        # the smaller amplitude to the drop, then the lower energy there; '+' on a tie
+        # (a symmetric bifurcation: the two sides are mirror images)
+        noise = 1e-10 * max(abs(e0), abs(min(t[1] for t in starts)))
+        starts.sort(key=lambda t: (t[0], round(t[1] / noise) if noise > 0 else t[1], -t[2]))
+        starts = [(e, sign, y) for _eps, e, sign, y in starts[:1]]
         shift = 2.0 * max(-lam, 0.0) if math.isfinite(lam) else 0.0
         best = None
         for _e, sign, y in starts:

@@ -1,23 +1,51 @@
-"""Clamp loads from the surface integral of the first Piola–Kirchhoff traction.
+"""Clamp loads from the first Piola–Kirchhoff stress: the traction on the cross-sections
+near each clamp, averaged with a smooth weight (an equivalent-domain integral).
 
-The mandrel bonded to a clamp face exerts on the rod the traction t = P·N per unit
-reference area (N the outward unit normal of the reference face, P the first
-Piola–Kirchhoff stress of the condensed mixed energy, including the element pressure
-p_h). Integrated over the reference face,
+Why not the traction on the clamp face itself. ∫ P·N dA over the bonded face
+(solver.face_traction) evaluates the stress on the edge where that face meets the free
+lateral surface, where the elastic stress is singular; it converges slowly (measured at
+(n0, 0.82 L): 26 % off the reactions in T and 260 % in M on the ci mesh, tens of % on
+the paper's mesh). Equilibrium gives the same axial force and moment on every
+cross-section (the lateral surface is traction-free), so the loads are read instead from
+the sections of a band next to the clamp, weighted by w′(s):
 
-    T_face = ∫ (P·N)_z dA,      M_face = ∫ (x × P·N)_z dA     (x = X + u, current),
+    T_w = ∫_V (P ∇w)·e_z dV,      M_w = ∫_V (x × P ∇w)·e_z dV,
 
-are the axial force (N) and the moment about the helix axis (N·mm) of conventions.md.
-The same loads also come from the consistent nodal reactions (``FERod.loads``); the two
-agree in the continuum limit, so their difference measures the discretisation error of
-the stress near the clamps (the residual reactions are the variationally consistent
-ones and converge faster; the traction is a pointwise stress evaluation).
+with w(s) = 1 on the clamp face, 0 beyond the band, x = X + u (current). These are the
+virtual works of P on the test fields w e_z and w e_z × x, i.e. the weak form's
+"reaction" for those fields: with w ≡ 1 on the clamp and by the divergence theorem they
+are exactly the clamp's force and moment for any equilibrated stress (for the moment
+the part w P : (e_z× F) vanishes pointwise because P Fᵀ is symmetric). On the discrete
+solution the difference from the nodal reactions is
 
-Face quadrature: the element's own shape functions (scikit-fem's reference element) at
-a tensor Gauss–Legendre rule on each reference face, vectorised over all the faces of a
-clamp. The deformation gradient uses the element's 3D gradient at the face points, and
-p_h = q(ξ)ᵀ p_e with the element's condensed pressure coefficients p_e = K M_e⁻¹ g_e
-(solver.material), evaluated from the volume quadrature as the energy does.
+    T_w − T_reaction = ∫ P_h : ∇((w − I_h w) e_z) dV       (free residual = 0),
+
+the residual of the discrete equilibrium tested with the part of w outside the element
+space: it is a stress-based measure that converges like the energy (the product of
+the stress error and the interpolation error of w), not a copy of the reactions. A w
+inside the element space would give the reactions to round-off: the "reaction of the
+first element layer" (w = the shape functions of the face nodes) *is* the consistent
+nodal reaction, so it cannot be used as an independent check. For the moment the test
+field w e_z × x is a product of two element fields, so M_w also carries the moment
+imbalance of the discrete stress, O(h²) times the bending stresses (measured: the
+larger of the two differences on helices).
+
+The weight. w = f(t), t = (s − (L − ℓ))/ℓ on the top band (t = (ℓ − s)/ℓ at the bottom),
+f(t) = t³(10 − 15t + 6t²) (quintic smoothstep) on 27-node elements: w is C² and w′
+vanishes to second order at both ends of the band, so the singular edge at the clamp
+and the start of the band carry little weight; f′ is a polynomial of degree 4 in the
+element's axial coordinate, which the element's own Gauss rule (degree 5) integrates
+exactly on straight elements (the homogeneous-deformation test is exact to round-off).
+On 8-node elements (Gauss degree 3) the cubic smoothstep 3t² − 2t³ keeps that
+exactness (w C¹). ℓ = L/2: the two
+bands do not overlap, and the interpolation error of w shrinks with ℓ (measured on the
+ci rod: ℓ = one coil 2e-4 in T, L/2 8e-5; the moment's part hardly depends on ℓ).
+s is interpolated from the nodal arclength by the shape functions (linear in the axial
+parent coordinate of each element).
+
+Cost: P at every volume quadrature point (both bands cover the rod), about one energy
+evaluation per state, in chunks of elements (the face data and band weights are built
+once per mesh and cached on the model).
 """
 
 from __future__ import annotations
@@ -28,184 +56,142 @@ import numpy as np
 
 from solver import assembly as asm
 from solver import material as mat
+from solver.face_traction import (
+    ClampFaces,
+    clamp_faces,
+    element_pressure_coefficients,
+    face_loads,
+    section_faces,
+)
 
-__all__ = ["ClampFaces", "clamp_faces", "clamp_traction_loads", "face_loads", "section_faces"]
+__all__ = ["BAND_FRACTION", "ClampBand", "ClampFaces", "band_loads", "clamp_band",
+           "clamp_faces", "clamp_traction_loads", "face_loads", "quadrature_stress",
+           "section_faces"]
 
-# Gauss points per direction on a face: 4 integrates degree 7 exactly, above the degree
-# of P·N·dA on an undistorted hex27 face (stress of degree ~2 times an area of degree 2
-# plus the lever arm); the traction is not polynomial on a curved, deformed face, and 4
-# vs 6 points changed the loads of the test meshes by < 1e-6 relative.
-FACE_POINTS = 4
+BAND_FRACTION = 0.5
+"""Band length ℓ over the rod length L (module docstring)."""
 
 
 @dataclass(frozen=True)
-class ClampFaces:
-    """The element faces of one clamp and the reference data to integrate on them.
+class ClampBand:
+    """The elements of one clamp's band and its weight gradient at their quadrature points.
 
-    elements   (F,) element index of each face.
-    phi        (F, Qf, A) shape functions at the face quadrature points.
-    grad       (F, Qf, A, 3) their reference gradients dN/dX, 1/mm.
-    area       (F, Qf, 3) outward reference area vectors N dA (weights included), mm².
-    modes      (F, Qf, P) element pressure modes at the face points.
+    elements   (B,) element indices (those where w′ ≠ 0 somewhere).
+    phi        (Q, A) shape functions at the quadrature points (for x at those points).
+    dw         (B, Q, 3) ∇w times the quadrature weight and Jacobian (∇w dV), mm².
+    length     band length ℓ, mm.
     """
 
     elements: np.ndarray
     phi: np.ndarray
-    grad: np.ndarray
-    area: np.ndarray
-    modes: np.ndarray
-
-    @property
-    def reference_area(self) -> float:
-        """Reference area of the clamp face, mm² (π d²/4 up to the mesh's error)."""
-        return float(np.linalg.norm(self.area, axis=-1).sum())
+    dw: np.ndarray
+    length: float
 
 
-def _element(order: int):
+def _smoothstep_slope(t: np.ndarray, order: int) -> np.ndarray:
+    """f′(t) on [0, 1], 0 outside: the quintic smoothstep t³(10 − 15t + 6t²) for
+    27-node elements, the cubic 3t² − 2t³ for 8-node ones (f′ of degree 2: their
+    2-point Gauss rule, exact to degree 3, must integrate f′ times a linear x)."""
+    tc = np.clip(t, 0.0, 1.0)
+    if order == 1:
+        return 6.0 * tc * (1.0 - tc)
+    return 30.0 * tc**2 * (1.0 - tc) ** 2
+
+
+def _shape_values(order: int, parent: np.ndarray) -> np.ndarray:
+    """(Q, A) shape functions of the element of ``order`` at parent points (3, Q)."""
     import skfem
 
-    return {1: skfem.ElementHex1, 2: skfem.ElementHex2}[order]()
+    element = {1: skfem.ElementHex1, 2: skfem.ElementHex2}[order]()
+    return np.stack([element.lbasis(parent, a)[0] for a in range(element.doflocs.shape[0])],
+                    axis=-1)
 
 
-def _face_rule(axis: int, value: float, npts: int):
-    """Parent points (3, Qf) on the face ξ_axis = value of [0, 1]³, and weights (Qf,)."""
-    g, w = np.polynomial.legendre.leggauss(npts)
-    g, w = (g + 1) / 2, w / 2
-    b, c = (axis + 1) % 3, (axis + 2) % 3
-    pts = np.empty((3, npts * npts))
-    pts[axis] = value
-    pts[b] = np.repeat(g, npts)
-    pts[c] = np.tile(g, npts)
-    return pts, np.repeat(w, npts) * np.tile(w, npts)
+def clamp_band(fe_model, end: str, fraction: float = BAND_FRACTION) -> ClampBand:
+    """The band of ``fe_model``'s rod next to the clamp ``end`` ('top' or 'bottom'),
+    ℓ = fraction·L long, with w = 1 on that clamp face (module docstring)."""
+    if end not in ("top", "bottom"):
+        raise ValueError(f"clamp '{end}': allowed 'top', 'bottom'")
+    a = fe_model.assembly
+    s = np.asarray(fe_model.rod_mesh.arclength, dtype=float)
+    length = float(s.max())
+    ell = fraction * length
+    t_nodes = (s - (length - ell)) / ell if end == "top" else (ell - s) / ell
+    t_cell = t_nodes[a.cells]  # (E, A)
+    elements = np.flatnonzero(((t_cell > 0) & (t_cell.min(axis=1, keepdims=True) < 1))
+                              .any(axis=1))
+    phi = _shape_values(a.order, a.parent)
+    t_q = np.einsum("qa,ea->eq", phi, t_cell[elements])
+    grad_t = np.einsum("eqaJ,ea->eqJ", a.grad[elements], t_cell[elements])
+    dw = (_smoothstep_slope(t_q, a.order) * a.dV[elements])[..., None] * grad_t
+    keep = np.abs(dw).sum(axis=(1, 2)) > 0
+    return ClampBand(elements[keep], phi, dw[keep], ell)
 
 
-def clamp_faces(rod_mesh, group: str, npts: int = FACE_POINTS) -> ClampFaces:
-    """The faces of ``rod_mesh``'s elements whose nodes all lie in the node group
-    ``group`` ('bottom' or 'top'), with their quadrature data (built once per mesh)."""
-    in_group = np.zeros(rod_mesh.n_nodes, dtype=bool)
-    in_group[np.asarray(rod_mesh.groups[group])] = True
-    return _faces_on(rod_mesh, in_group, np.ones(rod_mesh.n_elements, dtype=bool), npts,
-                     f"the node group '{group}'")
-
-
-def section_faces(rod_mesh, s: float, npts: int = FACE_POINTS) -> ClampFaces:
-    """The faces of the cross-section at the element interface nearest arclength s (mm),
-    taken on the elements below it, so that the outward normal points to increasing s:
-    ∫ P·N dA over them is the load that the part of the rod above the section exerts on
-    the part below, which at equilibrium equals the top mandrel's load (the lateral
-    surface is traction-free). A check of the clamp loads away from the clamps."""
-    arc = np.asarray(rod_mesh.arclength, dtype=float)
-    cells = np.asarray(rod_mesh.cells, dtype=np.int64)
-    lo, hi = arc[cells].min(axis=1), arc[cells].max(axis=1)
-    interfaces = np.unique(hi)
-    station = interfaces[np.argmin(np.abs(interfaces - s))]
-    tol = 1e-9 * max(float(arc.max()), 1.0)
-    on = np.abs(arc - station) <= tol
-    below = np.abs(hi - station) <= tol
-    below &= lo < station - tol
-    return _faces_on(rod_mesh, on, below, npts, f"the section s = {station:.6g} mm")
-
-
-def _faces_on(rod_mesh, node_mask, element_mask, npts: int, what: str) -> ClampFaces:
-    """Faces of the elements in element_mask whose nodes all satisfy node_mask."""
-    element = _element(rod_mesh.order)
-    ref = element.doflocs  # (A, 3) reference coordinates of the local nodes, in [0, 1]³
-    points = np.asarray(rod_mesh.points, dtype=float)
-    cells = np.asarray(rod_mesh.cells, dtype=np.int64)
-    in_group = node_mask
-    parts = []
-    for axis in range(3):
-        for value in (0.0, 1.0):
-            local = np.flatnonzero(ref[:, axis] == value)
-            elems = np.flatnonzero(in_group[cells[:, local]].all(axis=1) & element_mask)
-            if elems.size == 0:
-                continue
-            X, w = _face_rule(axis, value, npts)
-            na = ref.shape[0]
-            phi = np.stack([element.lbasis(X, a)[0] for a in range(na)], axis=-1)  # (Qf, A)
-            dphi = np.stack([element.lbasis(X, a)[1] for a in range(na)], axis=-1)  # (3,Qf,A)
-            Xe = points[cells[elems]]  # (F, A, 3)
-            jac = np.einsum("faI,jqa->fqIj", Xe, dphi)  # dX_I/dξ_j, (F, Qf, 3, 3)
-            det = np.linalg.det(jac)
-            jinv = np.linalg.inv(jac)
-            grad = np.einsum("jqa,fqjI->fqaI", dphi, jinv)  # dN_a/dX_I
-            b, c = (axis + 1) % 3, (axis + 2) % 3
-            # cof(dX/dξ)·e_axis = ∂X/∂ξ_b × ∂X/∂ξ_c points to increasing ξ_axis when the
-            # map is right-handed; sign(det) corrects left-handed maps, the face value the
-            # direction (ξ_axis = 0 faces point to decreasing ξ_axis).
-            normal = np.cross(jac[..., :, b], jac[..., :, c])
-            normal *= (np.sign(det) * (1.0 if value == 1.0 else -1.0))[..., None]
-            parts.append((elems, np.broadcast_to(phi, (elems.size,) + phi.shape), grad,
-                          normal * w[None, :, None],
-                          mat.pressure_modes(X, rod_mesh.order)))
-    if not parts:
-        raise ValueError(f"no element face lies in {what}")
-    nqs = {p[1].shape[1] for p in parts}
-    assert len(nqs) == 1  # one rule for every face
-    return ClampFaces(
-        elements=np.concatenate([p[0] for p in parts]),
-        phi=np.concatenate([p[1] for p in parts]),
-        grad=np.concatenate([p[2] for p in parts]),
-        area=np.concatenate([p[3] for p in parts]),
-        modes=np.concatenate([np.broadcast_to(p[4], (p[0].size,) + p[4].shape)
-                              for p in parts]),
-    )
-
-
-def element_pressure_coefficients(fe_model, x: np.ndarray, elements: np.ndarray) -> np.ndarray:
-    """p_e = K M_e⁻¹ ∫ q (J − 1) dV for the given elements, (F, P) MPa (solver.material)."""
+def quadrature_stress(fe_model, x: np.ndarray, elements: np.ndarray) -> np.ndarray:
+    """First Piola–Kirchhoff stress (B, Q, 3, 3), MPa, of the condensed mixed energy at
+    the volume quadrature points of ``elements``: P = μJ^{-2/3}(F − I1/3 F⁻ᵀ) + p_h J F⁻ᵀ
+    with the element pressure p_h (the stress whose work the nodal forces are)."""
     a = fe_model.assembly
     ue = a.gather(np.asarray(x, dtype=float))[elements]
     H = asm.deformation_gradient(a.grad[elements], ue)
-    jm1 = mat.det_minus_one(H)
-    g = np.einsum("qp,eq->ep", fe_model.modes, jm1 * a.dV[elements])
-    return fe_model.law.bulk_modulus * np.einsum("epr,er->ep", fe_model.mass_inv[elements], g)
-
-
-def face_loads(fe_model, faces: ClampFaces, x: np.ndarray) -> tuple[float, float]:
-    """(M, T): moment about the z axis (N·mm) and axial force (N) of the traction P·N that
-    the clamp exerts on the rod over ``faces``, at the dof vector x (mm)."""
-    x = np.asarray(x, dtype=float)
-    cells = fe_model.assembly.cells[faces.elements]  # (F, A)
-    ue = x.reshape(-1, 3)[cells]  # (F, A, 3)
-    H = np.einsum("fai,fqaJ->fqiJ", ue, faces.grad)
-    F = H + np.eye(3)
     J = 1.0 + mat.det_minus_one(H)
+    F = H + np.eye(3)
     Finv = asm.inverse_3x3(F, J)
-    pe = element_pressure_coefficients(fe_model, x, faces.elements)
-    ph = np.einsum("fqp,fp->fq", faces.modes, pe)  # condensed pressure at the face points
+    pe = element_pressure_coefficients(fe_model, x, elements)
+    ph = pe @ fe_model.modes.T  # (B, Q)
     P = mat.isochoric_stress(F, J, Finv, fe_model.law.shear_modulus)
-    P = P + (ph * J)[..., None, None] * np.swapaxes(Finv, -1, -2)
-    t = np.einsum("fqiJ,fqJ->fqi", P, faces.area)  # traction × dA, N
-    pos = fe_model.reference[cells] + ue  # current node positions
-    xq = np.einsum("fqa,fai->fqi", faces.phi, pos)  # current face points, mm
-    torque = float(np.sum(xq[..., 0] * t[..., 1] - xq[..., 1] * t[..., 0]))
-    return torque, float(t[..., 2].sum())
+    return P + (ph * J)[..., None, None] * np.swapaxes(Finv, -1, -2)
 
 
-def _faces_of(fe_model) -> dict[str, ClampFaces]:
-    # cached on the model: the face data depend on the mesh only
-    cache = getattr(fe_model, "_clamp_faces", None)
+def band_loads(fe_model, band: ClampBand, x: np.ndarray) -> tuple[float, float]:
+    """(M_w, T_w): moment about the z axis (N·mm) and axial force (N) that the clamp of
+    ``band`` exerts on the rod, from the stress at dofs x (mm), module docstring."""
+    x = np.asarray(x, dtype=float)
+    a = fe_model.assembly
+    torque = tension = 0.0
+    for start in range(0, band.elements.size, a.chunk):
+        part = slice(start, start + a.chunk)
+        elems = band.elements[part]
+        P = quadrature_stress(fe_model, x, elems)
+        flux = np.einsum("eqiJ,eqJ->eqi", P, band.dw[part])  # P ∇w dV, N
+        pos = fe_model.reference[a.cells[elems]] + x.reshape(-1, 3)[a.cells[elems]]
+        xq = np.einsum("qa,eai->eqi", band.phi, pos)  # current quadrature points, mm
+        torque += float(np.sum(xq[..., 0] * flux[..., 1] - xq[..., 1] * flux[..., 0]))
+        tension += float(flux[..., 2].sum())
+    return torque, tension
+
+
+def _cached(fe_model) -> dict:
+    # the band weights and face data depend on the mesh only: built once, kept on the
+    # model (a model refusing attributes rebuilds them on each call)
+    cache = getattr(fe_model, "_traction_data", None)
     if cache is None:
-        cache = {g: clamp_faces(fe_model.rod_mesh, g) for g in ("bottom", "top")}
+        cache = {"band": {e: clamp_band(fe_model, e) for e in ("bottom", "top")},
+                 "face": {e: clamp_faces(fe_model.rod_mesh, e) for e in ("bottom", "top")}}
         try:
-            fe_model._clamp_faces = cache
-        except AttributeError:  # a model that refuses attributes: rebuild each call
+            fe_model._traction_data = cache
+        except AttributeError:
             pass
     return cache
 
 
 def clamp_traction_loads(fe_model, x: np.ndarray) -> dict[str, float]:
-    """Clamp loads from the P·N traction integral over the reference clamp faces.
+    """Clamp loads from the stress at the dof vector x (mm) of ``fe_model``
+    (``solver.hyperelastic.FERod``), signs of conventions.md (the mandrel on the rod).
 
-    fe_model: ``solver.hyperelastic.FERod``; x: its dof vector (mm). Returns
-    ``torque_traction``, ``tension_traction`` (top mandrel on the rod, N·mm about +z and
-    N along +z, signs of conventions.md) and ``torque_traction_bottom``,
-    ``tension_traction_bottom`` (bottom mandrel, ≈ −top at equilibrium). The face data
-    are built on the first call and cached on the model.
+    ``torque_traction``, ``tension_traction``: top clamp, from the band integral
+    (module docstring), N·mm about +z and N along +z — what history.csv records;
+    ``torque_traction_bottom``, ``tension_traction_bottom``: the same at the bottom
+    (≈ −top at equilibrium); ``torque_face``, ``tension_face`` (and ``*_face_bottom``):
+    the pointwise ∫ P·N dA over the clamp faces (solver.face_traction), a diagnostic.
     """
-    faces = _faces_of(fe_model)
-    mt, tt = face_loads(fe_model, faces["top"], x)
-    mb, tb = face_loads(fe_model, faces["bottom"], x)
+    data = _cached(fe_model)
+    mt, tt = band_loads(fe_model, data["band"]["top"], x)
+    mb, tb = band_loads(fe_model, data["band"]["bottom"], x)
+    ft, fz = face_loads(fe_model, data["face"]["top"], x)
+    fbt, fbz = face_loads(fe_model, data["face"]["bottom"], x)
     return {"torque_traction": mt, "tension_traction": tt,
-            "torque_traction_bottom": mb, "tension_traction_bottom": tb}
+            "torque_traction_bottom": mb, "tension_traction_bottom": tb,
+            "torque_face": ft, "tension_face": fz,
+            "torque_face_bottom": fbt, "tension_face_bottom": fbz}
