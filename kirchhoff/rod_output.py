@@ -6,7 +6,10 @@ as each stable state is found (so an interrupted run keeps what it computed):
 
 - ``rod.csv``: one row per converged stable state, columns ``ROD_COLUMNS`` (those of
   conventions.md for rod.csv, plus the bottom loads, the eigenvalue and, for a snap, the
-  loads just before it). ``event`` is the follower's (a snap: ``event_kind`` fold or
+  loads just before it, and ``contact_gap`` of mesh.contact as in history.csv: the
+  closest approach of two non-neighbouring stretches of the centerline minus d, mm,
+  negative where the rod, which has no contact either, would pass through itself).
+  ``event`` is the follower's (a snap: ``event_kind`` fold or
   bifurcation) or, when the number of perversions goes 0 ↔ 1 between two stable states
   without a snap, 'injection'/'absorption' with ``event_kind`` 'continuous';
 - ``rod.pvd`` + ``rod_NNNNN.vtp``: the centerline as a ParaView polyline per state
@@ -23,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from kirchhoff.rod import KirchhoffRod
+from mesh.contact import contact_gap
 from solver.newton import NewtonControls
 from solver.output import HistoryFile, atomic_write_text, write_pvd
 from solver.path import PathError, controls_from_case, follow_path, waypoints_from_case
@@ -32,8 +36,9 @@ __all__ = ["ROD_COLUMNS", "rod_state_label", "write_rod_results", "polyline_vtp"
 
 ROD_COLUMNS = (
     "step", "stage", "n", "z", "z_over_L", "torque", "tension", "torque_bottom",
-    "tension_bottom", "energy", "alpha", "state", "perversion", "perversions", "iterations",
-    "min_eigenvalue", "event", "event_kind", "torque_before", "tension_before",
+    "tension_bottom", "energy", "alpha", "state", "perversion", "perversions",
+    "contact_gap", "iterations", "min_eigenvalue", "event", "event_kind", "torque_before",
+    "tension_before",
 )  # fmt: skip
 
 
@@ -128,20 +133,22 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
             # continuous passage): recorded as the event, of kind 'continuous'
             event, kind = classify_event(before, count), "continuous"
         previous["perversions"] = count
+        points = rod.centerline(rec.x)
         history.append(dict(
             step=rec.step, stage=rec.stage, n=rec.n, z=rec.z, z_over_L=rec.z / rod.length,
             torque=rec.loads.torque, tension=rec.loads.tension,
             torque_bottom=rec.loads.torque_bottom, tension_bottom=rec.loads.tension_bottom,
             energy=rec.energy, alpha=chi.alpha, state=rod_state_label(chi),
             perversion=chi.perversions[0] if chi.perversions else None,
-            perversions=len(chi.perversions), iterations=rec.iterations,
+            perversions=len(chi.perversions),
+            contact_gap=contact_gap(points, rod.s, case.geometry.thickness),
+            iterations=rec.iterations,
             min_eigenvalue=rec.min_eigenvalue, event=event,
             event_kind=kind, torque_before=info.get("torque_before"),
             tension_before=info.get("tension_before"),
         ))
         if every and (rec.step % every == 0 or rec.event):
             name = f"rod_{rec.step:05d}.vtp"
-            points = rod.centerline(rec.x)
             atomic_write_text(results / name, polyline_vtp(points, {
                 "radius": np.full(points.shape[0], radius),
                 "handedness": _handedness_at(rod, chi),

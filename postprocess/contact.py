@@ -1,78 +1,16 @@
-"""Self-contact check: where the rod's surface would pass through itself.
+"""Self-contact in the report: the contact regions of the FE frames, as rows and sentences.
 
-The solver has no contact. Two cross-sections of a rod of circular section of diameter d
-whose centres are closer than d overlap (for sections roughly parallel, the surfaces
-interpenetrate), unless they are neighbours along the rod. So a state is flagged where
-two centerline points with |s_i − s_j| > ``exclude`` are less than d apart. The
-exclusion of neighbours: two points of the same smooth rod at arclength distance Δs are
-at least 2 ρ sin(Δs / 2ρ) apart for a bending radius ρ, which exceeds d for Δs ≥ 2d as
-long as ρ > 0.52 d: any bending radius the elastic rod can take without its surface
-folding. The default exclusion is therefore 2d.
-
-Vectorised with a k-d tree on the centerline (scipy.spatial.cKDTree.query_pairs).
+The geometric test (which pairs of centerline points are in contact, and the gap) is
+``mesh.contact``, where the solver also uses it to write history.csv's ``contact_gap``;
+this module gathers its findings over the states of a run for results/contact.csv and
+the report's warnings. ``ContactPair`` and ``self_contact`` are re-exported from there.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-import numpy as np
-from scipy.spatial import cKDTree
+from mesh.contact import ContactPair, self_contact
 
 __all__ = ["ContactPair", "contact_warnings", "format_contact", "self_contact"]
-
-
-@dataclass(frozen=True)
-class ContactPair:
-    """The closest non-neighbouring pair of centerline points of one region in contact.
-
-    s_over_L      (s_i/L, s_j/L), s_i < s_j.
-    distance      distance between the two centres, mm (< d: overlap).
-    penetration   d − distance, mm.
-    """
-
-    s_over_L: tuple[float, float]
-    distance: float
-    penetration: float
-
-
-def self_contact(centerline: np.ndarray, s: np.ndarray, thickness: float,
-                 exclude: float | None = None) -> list[ContactPair]:
-    """Regions where non-neighbouring centerline points are closer than ``thickness``.
-
-    centerline (m, 3) mm at arclengths s (m,) mm (ascending); exclude: smallest |Δs|
-    (mm) of a pair that counts, 2·thickness by default (module docstring). Pairs are
-    grouped into regions (pairs whose s_i and s_j both lie within ``exclude`` of each
-    other's belong to one contact), and the closest pair of each region is returned,
-    sorted by s_i.
-    """
-    c = np.asarray(centerline, dtype=float)
-    s = np.asarray(s, dtype=float)
-    if exclude is None:
-        exclude = 2.0 * thickness
-    pairs = cKDTree(c).query_pairs(r=thickness, output_type="ndarray")
-    if pairs.size == 0:
-        return []
-    i, j = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
-    keep = np.abs(s[j] - s[i]) > exclude
-    i, j = i[keep], j[keep]
-    if i.size == 0:
-        return []
-    dist = np.linalg.norm(c[i] - c[j], axis=1)
-    order = np.lexsort((s[j], s[i]))
-    i, j, dist = i[order], j[order], dist[order]
-    # a new region starts where the pair moves by more than `exclude` from the previous
-    jump = np.ones(i.size, dtype=bool)
-    jump[1:] = (np.abs(np.diff(s[i])) > exclude) | (np.abs(np.diff(s[j])) > exclude)
-    region = np.cumsum(jump) - 1
-    out = []
-    length = float(s.max()) if s.size else 1.0
-    for r in range(region[-1] + 1):
-        k = np.flatnonzero(region == r)
-        best = k[np.argmin(dist[k])]
-        out.append(ContactPair((float(s[i[best]] / length), float(s[j[best]] / length)),
-                               float(dist[best]), float(thickness - dist[best])))
-    return out
 
 
 def contact_warnings(states, thickness: float, exclude: float | None = None) -> list[dict]:

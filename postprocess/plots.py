@@ -204,15 +204,17 @@ def plot_phase_diagram(case, tables: dict, phase: dict | None, out: Path) -> Pat
 
 
 def plot_traction_check(case, history: dict, out: Path) -> Path:
-    """Clamp loads of the FE from the residual reactions and from the traction integral
-    ∫ P·N dA over the top face, against the state index, and their relative difference
-    (the mesh-quality indicator), for the whole protocol."""
+    """Clamp loads of the FE from the residual reactions and from the stress (the
+    traction on the sections near the top clamp, weighted: solver.tractions), against the
+    state index, and their difference relative to max |reaction| over the run (the
+    mesh-quality indicator; relative to the state's own reaction it would blow up where
+    a load crosses zero, as M does early in the stretch), for the whole protocol."""
     step = np.asarray(history["step"], dtype=float)
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
     for ax, load, unit in ((axes[0], "torque", "M (N·mm)"), (axes[1], "tension", "T (N)")):
         ax.plot(step, history[load], "-", color="C3", lw=1.6, label="residual reactions")
         ax.plot(step, history[load + "_traction"], "--", color="k", lw=1.0,
-                label="traction ∫P·N dA, top face")
+                label="from the stress (sections near the top clamp)")
         ax.set_ylabel(unit)
         ax.legend(fontsize=8)
         scale = np.nanmax(np.abs(history[load])) or 1.0
@@ -227,6 +229,6 @@ def plot_traction_check(case, history: dict, out: Path) -> Path:
     axes[2].set_ylabel("difference (%)")
     axes[2].set_xlabel("state (step of the protocol; dotted: snaps)")
     axes[2].legend(fontsize=8)
-    axes[0].set_title("FE clamp loads: reactions vs traction integral (mesh-quality "
+    axes[0].set_title("FE clamp loads: reactions vs stress (mesh-quality "
                       "indicator; dashed red: ±1 %)", fontsize=10)
     return _save(fig, axes, out / "traction_check.png")

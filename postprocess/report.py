@@ -128,18 +128,19 @@ def _warnings(case, tables, summary, solve, contact_text, frames) -> list[str]:
                        f"protocol's end n = {n_end:g}.")
     check = summary.get("traction_check")
     if tables.get("fe") is not None and check is None:
-        out.append("history.csv has no clamp loads from the traction integral "
+        out.append("history.csv has no clamp loads from the stress "
                    "(torque_traction, tension_traction): the mesh-quality check was not made.")
     if check is not None:
         for load, label in (("torque", "M"), ("tension", "T")):
             d = check[load]["max_relative_difference"]
             if d > TRACTION_WARN:
                 out.append(
-                    f"Clamp load {label}: the traction integral and the residual reaction "
+                    f"Clamp load {label}: the load from the stress and the residual reaction "
                     f"differ by up to {100 * d:.2g} % of max |{label}| (median "
                     f"{100 * check[load]['median_relative_difference']:.2g} %): the mesh "
-                    "does not resolve the stress near the clamps well; refine "
-                    "[mesh] elements_per_coil to trust pointwise stresses there.")
+                    "does not resolve the stress well (the difference falls about as h⁴ "
+                    "with the element length along the rod); refine [mesh] "
+                    "elements_per_coil.")
     if tables.get("fe") is not None and not frames:
         out.append("No VTU frames (results/solution.pvd): no renderings and no "
                    "self-contact check.")
@@ -302,8 +303,9 @@ def report_html(case, cdir, tables, summary, figures: list[tuple[Path, str]],
     ]
     check = summary.get("traction_check")
     if check is not None:
-        parts.append("<p>Clamp loads, traction integral ∫P·N dA against the residual "
-                     "reactions (all FE states, relative to max |load|): "
+        parts.append("<p>Clamp loads, from the stress (the traction on the sections "
+                     "near the top clamp, weighted) against the residual reactions (all FE "
+                     "states, relative to max |load| over the run): "
                      + "; ".join(f"{k}: max {100 * v['max_relative_difference']:.3g} %, "
                                  f"median {100 * v['median_relative_difference']:.3g} %"
                                  for k, v in check.items()) + ".</p>")
@@ -329,8 +331,8 @@ _CAPTIONS = {
                                 "mixed state, with the FE's and the rod model's injection "
                                 "and absorption points.",
     "traction_check.png": "Clamp loads of the FE: residual reactions against the "
-                          "first Piola–Kirchhoff traction integral over the top clamp face; "
-                          "their difference is a mesh-quality indicator.",
+                          "loads from the first Piola–Kirchhoff stress on the sections near "
+                          "the top clamp; their difference is a mesh-quality indicator.",
     "phase_diagram.png": "Biphasic phase diagram (kirchhoff stage).",
     "biphasic_profiles.png": "Biphasic profiles (kirchhoff stage).",
     "states.png": "The FE rod at the states of the paper's Fig. 3 insets (red: natural "

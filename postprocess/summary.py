@@ -148,9 +148,12 @@ def model_summary(table: dict | None, z_final: float, n0: float,
 
 def traction_check(history: dict | None, z_final: float | None = None) -> dict | None:
     """The mesh-quality indicator: relative difference between the clamp loads from the
-    P·N traction integral and from the residual reactions, over the history rows (or
-    only the unwinding rows when z_final is given). Relative to max(|reaction|) over the
-    rows, so that states where a load crosses zero do not blow the ratio up."""
+    stress (``*_traction``, solver.tractions) and from the residual reactions, over the
+    history rows (or only the unwinding rows when z_final is given). Relative to
+    max(|reaction|) over the rows, so that states where a load crosses zero (M does,
+    early in the stretch at n0) do not blow the ratio up; the first, tiny loads of a
+    run are in the linear regime, where the difference is proportional to the load, so
+    that scale neither hides nor inflates it."""
     if history is None or "torque_traction" not in history:
         return None
     rows = (np.arange(len(history["n"])) if z_final is None

@@ -275,13 +275,15 @@ def test_torsion_of_the_cylinder_matches_rivlin():
         # to the Newton tolerance (1e-10 relative)
         assert abs(loads.torque + loads.torque_bottom) <= 1e-8 * abs(M)
         assert abs(loads.tension + loads.tension_bottom) <= 1e-8 * abs(N)
-        # the traction integral over the clamp faces (solver.tractions) is an independent
-        # measurement: it converges more slowly (stress at the face); 4 % covers the
-        # 1.8 % / 2.7 % measured at ψa = 1 with this mesh
+        # the loads from the stress (solver.tractions) are an independent measurement;
+        # measured at ψa = 1 with this mesh: band −0.9 % / −1.0 % (reactions −0.18 % /
+        # −0.07 %), pointwise face integral +1.8 % / +2.7 %
         tr = clamp_traction_loads(rod, x)
-        assert tr["torque_traction"] == pytest.approx(M, rel=0.04)
-        assert tr["tension_traction"] == pytest.approx(N, rel=0.04)
-        assert tr["torque_traction_bottom"] == pytest.approx(-M, rel=0.04)
+        assert tr["torque_traction"] == pytest.approx(M, rel=0.02)
+        assert tr["tension_traction"] == pytest.approx(N, rel=0.02)
+        assert tr["torque_traction_bottom"] == pytest.approx(-M, rel=0.02)
+        assert tr["torque_face"] == pytest.approx(M, rel=0.04)
+        assert tr["tension_face"] == pytest.approx(N, rel=0.04)
 
 
 def _uniaxial_exact(lam, law):

@@ -51,6 +51,24 @@ def test_append_refuses_other_header(tmp_path):
         HistoryFile(path, append=True)
 
 
+def test_append_to_a_history_without_a_newer_column_upgrades_it(tmp_path):
+    # a run started before contact_gap existed resumes: the old rows keep their exact
+    # text, the new column is empty for them and filled from then on
+    path = tmp_path / "history.csv"
+    old = [c for c in HISTORY_COLUMNS if c != "contact_gap"]
+    h = HistoryFile(path, columns=old)
+    h.append({"step": 0, "n": 1 / 3, "torque": -2.5e-7, "event": "snap"})
+    HistoryFile(path, append=True).append({"step": 1, "n": 0.25, "contact_gap": 1.5})
+    rows = read_history(path)
+    assert list(rows[0]) == list(HISTORY_COLUMNS)
+    assert rows[0]["n"] == repr(1 / 3) and rows[0]["event"] == "snap"
+    assert rows[0]["contact_gap"] == "" and rows[1]["contact_gap"] == "1.5"
+    # a header with an unknown column is still refused
+    atomic_write_text(path, "step,unknown\n")
+    with pytest.raises(ValueError, match="header"):
+        HistoryFile(path, append=True)
+
+
 def test_checkpoint_round_trip_no_pickle(tmp_path):
     path = tmp_path / "checkpoint.npz"
     x = np.linspace(0, 1, 7)

@@ -1,9 +1,14 @@
-"""Self-contact detection (postprocess/contact.py) on curves with known distances."""
+"""Self-contact detection (mesh/contact.py, gathered by postprocess/contact.py) and the
+contact gap of history.csv, on curves with known distances."""
+
+import math
 
 import numpy as np
 import pytest
+from scipy.optimize import minimize_scalar
 
-from postprocess.contact import contact_warnings, format_contact, self_contact
+from mesh.contact import contact_gap, self_contact
+from postprocess.contact import contact_warnings, format_contact
 
 
 def _helix(radius, pitch, coils, m=2000):
@@ -18,6 +23,44 @@ def test_helix_with_coils_further_apart_than_d_has_no_contact():
     # adjacent coils of the paper's rod are 4.7 mm apart along the axis, more than d = 1.7
     pts, s = _helix(3.9, 4.7, 9.5)
     assert self_contact(pts, s, 1.7) == []
+
+
+def _closest_approach_of_adjacent_coils(radius, pitch):
+    """min over φ near 2π of |r(θ + φ) − r(θ)| = sqrt(2R²(1 − cos φ) + c²φ²) (exact)."""
+    c = pitch / (2 * np.pi)
+    res = minimize_scalar(lambda p: 2 * radius**2 * (1 - math.cos(p)) + c**2 * p**2,
+                          bounds=(np.pi, 2 * np.pi), method="bounded",
+                          options={"xatol": 1e-12})
+    return math.sqrt(res.fun)
+
+
+def test_gap_of_a_natural_helix_is_the_clearance_between_adjacent_coils():
+    # the paper's rod: closest approach 4.62 mm (not the pitch 4.70: the nearest point
+    # of the next coil is 0.22 rad short of a full turn), so the gap is 2.92 mm; not the
+    # chord at the exclusion Δs = 2d (3.3 mm), which every smooth rod has
+    pts, s = _helix(3.9, 4.7, 9.5, m=4000)
+    exact = _closest_approach_of_adjacent_coils(3.9, 4.7)
+    assert exact == pytest.approx(4.62, abs=0.005)
+    # sampling: Δs = 0.06 mm, the distance is quadratic about its minimum
+    assert contact_gap(pts, s, 1.7) == pytest.approx(exact - 1.7, abs=1e-3)
+
+
+def test_gap_is_minus_the_deepest_overlap_exactly_where_contact_is_found():
+    pts, s = _helix(3.9, 1.0, 3.0)
+    found = self_contact(pts, s, 1.7)
+    assert contact_gap(pts, s, 1.7) == pytest.approx(-max(p.penetration for p in found),
+                                                     rel=1e-12)
+    # coils just clear of each other: no contact, a small positive gap
+    pts, s = _helix(3.9, 1.8, 3.0)
+    assert self_contact(pts, s, 1.7) == []
+    assert contact_gap(pts, s, 1.7) == pytest.approx(
+        _closest_approach_of_adjacent_coils(3.9, 1.8) - 1.7, abs=2e-3)
+
+
+def test_gap_of_a_straight_rod_is_undefined():
+    z = np.linspace(0, 50, 1001)
+    pts = np.column_stack([np.zeros_like(z), np.zeros_like(z), z])
+    assert math.isnan(contact_gap(pts, z, 1.7))
 
 
 def test_collapsed_coils_are_found_with_their_overlap():
@@ -44,6 +87,7 @@ def test_a_hairpin_is_located_where_the_two_legs_come_close():
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     found = self_contact(pts, s, 1.7)
+    assert contact_gap(pts, s, 1.7) == pytest.approx(1.0 - 1.7, abs=1e-9)
     assert len(found) == 1  # one contact region, the two legs
     a, b = found[0].s_over_L
     assert found[0].distance == pytest.approx(1.0, abs=1e-9)
@@ -60,3 +104,21 @@ def test_neighbours_along_the_rod_are_not_contact():
     z = np.linspace(0, 50, 1001)
     pts = np.column_stack([np.zeros_like(z), np.zeros_like(z), z])
     assert self_contact(pts, z, 1.7) == []
+
+
+def test_fe_history_gap_on_the_natural_mesh():
+    # solver.run's contact_gap from the section centroids of a coarse helix mesh in its
+    # natural state: the adjacent-coil clearance, to the sampling of the stations
+    # (h/2 = 1.04 mm apart here: the quadratic minimum is then within ~0.03 mm)
+    from helixfem.case import case_from_dict
+    from mesh.helix import build_rod_mesh
+    from mesh.rodgeometry import section_stations
+    from solver.run import centerline_gap
+
+    case = case_from_dict({"geometry": {"coils": 2.0},
+                           "mesh": {"core_divisions": 1, "ring_divisions": 1,
+                                    "elements_per_coil": 12}})
+    rod_mesh = build_rod_mesh(case.geometry, case.mesh)
+    gap = centerline_gap(rod_mesh, section_stations(rod_mesh), rod_mesh.points,
+                         case.geometry.thickness)
+    assert gap == pytest.approx(_closest_approach_of_adjacent_coils(3.9, 4.7) - 1.7, abs=0.05)

@@ -116,6 +116,33 @@ def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
             np.abs(ref[col])) + 1e-300, err_msg=col)
 
 
+def test_history_has_the_contact_gap(reference):
+    # the 1.5-coil helix stretched to z/L = 0.35: its coils stay clear of each other
+    _, ref = reference
+    assert np.isfinite(ref["contact_gap"]).all() and (ref["contact_gap"] > 0).all()
+
+
+def test_resume_of_a_history_written_before_the_contact_gap(reference, tmp_path):
+    # an older version's history.csv has no contact_gap column: --resume upgrades it
+    import shutil
+
+    case, ref = reference
+    old = tmp_path / "old"
+    shutil.copytree(case, old)
+    hist = old / "results" / "history.csv"
+    lines = hist.read_text().splitlines()
+    k = lines[0].split(",").index("contact_gap")
+    hist.write_text("\n".join(",".join(c for j, c in enumerate(line.split(",")) if j != k)
+                              for line in lines) + "\n")
+    proc = subprocess.run(solve_cmd(old, "--resume"), capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    got = read_table(hist)
+    assert len(got["step"]) == len(ref["step"])
+    np.testing.assert_array_equal(got["torque"], ref["torque"])
+    assert np.isnan(got["contact_gap"]).all()  # the old rows: no gap was computed
+
+
 def test_two_runs_give_identical_histories(reference, tmp_path):
     case, _ = reference
     again = make_case(tmp_path / "again")

@@ -241,6 +241,8 @@ def test_write_rod_results_with_the_shared_follower(tmp_path):
     t = np.array([float(r["tension"]) for r in rows])
     e = np.array([float(r["energy"]) for r in rows])
     assert {r["state"] for r in rows} == {"+"} and all(r["event"] == "" for r in rows)
+    # 2 coils stretched to z/L = 0.5 and unwound a little: far from contact (mesh.contact)
+    assert all(0.5 < float(r["contact_gap"]) < 10.0 for r in rows)
     work = np.sum(0.5 * (2 * np.pi * (m[1:] + m[:-1]) * np.diff(n) + (t[1:] + t[:-1])
                          * np.diff(z)))
     assert e[-1] - e[0] == pytest.approx(work, rel=1e-2)

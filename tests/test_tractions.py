@@ -1,8 +1,10 @@
-"""Clamp loads from the P·N traction integral (solver/tractions.py).
+"""Clamp loads from the stress (solver/tractions.py: band integral; solver/face_traction.py:
+pointwise face integral).
 
-Checked against: a homogeneous deformation (the traction is the closed-form P·N and the
-moment follows from the face's centroid), the exact finite torsion of an incompressible
-neo-Hookean cylinder, and the residual reactions on a helix under mesh refinement.
+Checked against: a homogeneous deformation (the traction is the closed-form P·N, the
+moment follows from the face's centroid or the band's weighted centroid), the exact
+finite torsion of an incompressible neo-Hookean cylinder, and the residual reactions on
+a helix under mesh refinement.
 """
 
 import math
@@ -14,7 +16,11 @@ from helixfem.case import case_from_dict
 from mesh.helix import build_rod_mesh
 from solver.hyperelastic import FERod
 from solver.path import PathControls, follow_path
-from solver.tractions import clamp_faces, clamp_traction_loads, face_loads, section_faces
+from solver.tractions import (
+    BAND_FRACTION,
+    clamp_faces,
+    clamp_traction_loads,
+)
 
 
 def _model(geometry, mesh):
@@ -42,17 +48,31 @@ def test_homogeneous_deformation_gives_the_closed_form_loads(order):
     x = (rod_mesh.points @ F.T - rod_mesh.points).ravel()
     loads = clamp_traction_loads(model, x)
     P = _neo_hookean_P(F, case.material.shear_modulus, case.material.bulk_modulus)
+    L = case.geometry.length
     # the straight prism's face area from its volume (independent of the face quadrature)
-    area = model.assembly.volume / case.geometry.length
+    area = model.assembly.volume / L
     t_top = P @ np.array([0.0, 0.0, 1.0]) * area  # uniform traction × area, N
-    # ∫ x dA = F ∫ X dA = F (0, 0, L) A on the top face, 0 on the bottom face
-    fx = F @ np.array([0.0, 0.0, case.geometry.length])
-    m_top = fx[0] * t_top[1] - fx[1] * t_top[0]
+
+    def moment(lever):  # (F (0, 0, lever)) × t_top, about z
+        fx = F @ np.array([0.0, 0.0, lever])
+        return fx[0] * t_top[1] - fx[1] * t_top[0]
+
+    # face: ∫ x dA = F ∫ X dA = F (0, 0, L) A on the top face, 0 on the bottom face;
     # round-off only: the integrands are polynomials the face rule integrates exactly
+    assert loads["tension_face"] == pytest.approx(t_top[2], rel=1e-10)
+    assert loads["tension_face_bottom"] == pytest.approx(-t_top[2], rel=1e-10)
+    assert loads["torque_face"] == pytest.approx(moment(L), rel=1e-9)
+    assert abs(loads["torque_face_bottom"]) < 1e-10 * abs(moment(L))
+    # band: ∫ P ∇w dV = P ∮ w N dA, the lateral part cancelling on the symmetric section;
+    # the moment's lever is the band's w′-weighted centroid, L − ℓ/2 at the top and ℓ/2
+    # at the bottom (this homogeneous state is not an equilibrium with free sides, so
+    # the band is not the face load here: the test checks the band's geometry and that
+    # the element rule integrates the polynomial weight exactly)
+    ell = BAND_FRACTION * L
     assert loads["tension_traction"] == pytest.approx(t_top[2], rel=1e-10)
     assert loads["tension_traction_bottom"] == pytest.approx(-t_top[2], rel=1e-10)
-    assert loads["torque_traction"] == pytest.approx(m_top, rel=1e-9)
-    assert abs(loads["torque_traction_bottom"]) < 1e-10 * abs(m_top)
+    assert loads["torque_traction"] == pytest.approx(moment(L - ell / 2), rel=1e-9)
+    assert loads["torque_traction_bottom"] == pytest.approx(-moment(ell / 2), rel=1e-9)
 
 
 def test_face_area_vectors_are_outward_and_cover_the_section():
@@ -93,32 +113,50 @@ def test_finite_torsion_of_a_cylinder_matches_the_exact_solution():
     mu = case.material.shear_modulus
     m_exact, n_exact = mu * psi * polar, -0.5 * mu * psi**2 * polar
     loads = clamp_traction_loads(model, record.x)
-    # measured: traction 0.2 % (M) and 0.4 % (T) off on this 10-element mesh, the
-    # reactions 0.03 % and 0.1 %; K = 2000 μ instead of ∞ contributes ~1e-4
-    assert loads["torque_traction"] == pytest.approx(m_exact, rel=0.01)
-    assert loads["tension_traction"] == pytest.approx(n_exact, rel=0.01)
+    # measured on this 10-element mesh: band 0.04 % (M) and 0.05 % (T) off, the
+    # reactions 0.03 % and 0.09 %, the face integral 0.2 % and 0.4 %; K = 2000 μ
+    # instead of ∞ contributes ~1e-4
+    assert loads["torque_traction"] == pytest.approx(m_exact, rel=0.003)
+    assert loads["tension_traction"] == pytest.approx(n_exact, rel=0.005)
+    assert loads["torque_face"] == pytest.approx(m_exact, rel=0.01)
+    assert loads["tension_face"] == pytest.approx(n_exact, rel=0.01)
     assert record.loads.torque == pytest.approx(m_exact, rel=0.003)
     assert record.loads.tension == pytest.approx(n_exact, rel=0.005)
     assert loads["torque_traction_bottom"] == pytest.approx(-loads["torque_traction"], rel=0.01)
 
 
 def test_traction_approaches_the_reactions_under_refinement_on_a_helix():
-    # A 1-coil helix unwound by 0.01 turn. The axial loads are small resultants of much
-    # larger bending stresses (T ≈ 7e-5 N against ∫|σ| dA ≈ 2e-2 N), so the pointwise
-    # traction is a sensitive measure of the stress error; the reactions are
-    # variationally consistent and hardly move with the mesh (measured: 1 % apart).
-    diffs, reactions = [], []
-    for epc in (12, 24):
+    # A 1-coil helix unwound by 0.01 turn on the coarsest section (5 elements), refined
+    # along the rod. The axial loads are small resultants of much larger bending stresses
+    # (T ≈ 7e-5 N against ∫|σ| dA ≈ 2e-2 N), so a stress-based load is a sensitive
+    # measure of the stress error. Measured (band − reaction)/reaction at 8/12/18/24
+    # elements per coil: M −8.1 %, −2.0 %, −0.44 %, −0.14 % (≈ h^3.7: the moment
+    # imbalance of the discrete stress, module docstring of solver/tractions.py; a 2/2
+    # section gives the same figures, so the axial resolution of the coil is what counts);
+    # T −0.28 %, +0.10 %, +0.061 %, +0.026 %. The pointwise face integral: M +260 %,
+    # +130 %, +52 %, +22 % — the singular clamp edge (kept as a diagnostic).
+    diffs, reactions, face = [], [], []
+    for epc in (8, 12, 18):
         case, rod_mesh, model = _model({"coils": 1.0}, {**COARSE, "elements_per_coil": epc})
         g = case.geometry
         record = _follow(model, g, [(1.0, g.z0), (0.99, g.z0)], h=0.1)
         loads = clamp_traction_loads(model, record.x)
-        diffs.append(abs(loads["torque_traction"] / record.loads.torque - 1))
-        reactions.append(record.loads.torque)
-        # an interior section carries the same load (traction-free lateral surface), up
-        # to the same discretisation error
-        m_mid, _ = face_loads(model, section_faces(rod_mesh, 0.5 * g.length), record.x)
-        assert m_mid == pytest.approx(record.loads.torque, rel=2.0 * max(diffs[-1], 0.2))
-    assert reactions[1] == pytest.approx(reactions[0], rel=0.02)
-    # measured 1.30 → 0.22 (about second order in the axial element length)
-    assert diffs[1] < 0.35 * diffs[0]
+        r = record.loads
+        diffs.append((abs(loads["torque_traction"] / r.torque - 1),
+                      abs(loads["tension_traction"] / r.tension - 1)))
+        face.append(abs(loads["torque_face"] / r.torque - 1))
+        reactions.append(r.torque)
+        # the bottom band reads the bottom mandrel's loads (≈ −top at equilibrium)
+        assert loads["torque_traction_bottom"] == pytest.approx(-loads["torque_traction"],
+                                                                rel=1e-2)
+    # the reactions themselves converge (measured −5.34e-3, −5.13e-3, −5.07e-3 N·mm)
+    assert reactions[-1] == pytest.approx(reactions[0], rel=0.07)
+    # agreement: 1 % in M and 0.2 % in T at 18 per coil (measured 0.44 %, 0.061 %); the
+    # paper's default mesh has 24 per coil (benchmarks/tractions.py)
+    assert diffs[2][0] < 0.01 and diffs[2][1] < 2e-3
+    # shrinking: measured ratios M 0.24, 0.22 and T 0.36, 0.60 per refinement step
+    for coarse, fine in zip(diffs[:-1], diffs[1:], strict=True):
+        assert fine[0] < 0.5 * coarse[0]
+        assert fine[1] < 0.8 * coarse[1]
+    # the pointwise face integral converges too, slowly, and is far worse
+    assert face[0] > face[1] > face[2] > 10 * diffs[2][0]
