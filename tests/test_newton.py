@@ -210,3 +210,16 @@ def test_constrained_minimum_against_the_closed_form():
     # 1e-12: the problem is a quadratic in s once θ is fixed; round-off only
     assert np.allclose(res.x, x_exact, atol=1e-12)
     assert res.multiplier == pytest.approx(-m.gradient(x_exact)[0], rel=1e-10)
+
+
+def test_stall_limit_gives_up_on_slow_newton():
+    """The barrier pull converges, but slowly at first (the log barrier halves the step
+    several times): with stall_iterations = 3 Newton gives up after 3 iterations that
+    did not halve the residual — what a path follower wants, as it can cut the step."""
+    m = Barrier()
+    x0 = set_clamps(m, m.natural_state(), 0.0, -10.0)
+    res = newton_solve(m, x0, NewtonControls(tolerance=1e-12, max_iterations=60,
+                                             stall_iterations=3), "superlu")
+    assert not res.converged and res.reason == "diverging"
+    r = res.residuals
+    assert len(r) >= 4 and all(b > 0.5 * a for a, b in zip(r[-4:-1], r[-3:], strict=True))

@@ -1,0 +1,68 @@
+"""The predictor's cylindrical chart (solver/chart.py) and its use by the FE rod."""
+
+import math
+
+import numpy as np
+import pytest
+
+from solver.chart import cylindrical_difference, cylindrical_increment, cylindrical_move
+
+RNG = np.random.default_rng(7)
+
+
+def _points(n=40):
+    p = RNG.normal(size=(n, 3)) * [4.0, 4.0, 10.0]
+    p[0] = [1e-4, 0.0, 2.0]  # one on the axis side of r_min: Cartesian there
+    return p
+
+
+def test_move_inverts_difference_and_wraps_the_angle():
+    p = _points()
+    q = p + RNG.normal(size=p.shape) * 2.0
+    d = cylindrical_difference(p, q, r_min=0.1)
+    assert np.all(np.abs(d[1:, 1]) <= math.pi)
+    # round-off of atan2/cos/sin on coordinates of size ~10 mm
+    assert np.abs(cylindrical_move(p, d, r_min=0.1) - q).max() < 1e-12
+
+
+def test_increment_is_the_derivative_of_the_difference():
+    p, dp = _points(), RNG.normal(size=(40, 3))
+    eps = 1e-7
+    fd = cylindrical_difference(p, p + eps * dp, r_min=0.1) / eps
+    # forward difference: O(eps·|dp|²/r) with r ≥ 0.1 mm → ≤ ~1e-5
+    assert np.abs(fd - cylindrical_increment(p, dp, r_min=0.1)).max() < 1e-4
+
+
+@pytest.mark.parametrize("angle", [0.3, 2.0, -3.0])
+def test_a_rotation_about_the_axis_is_exact_at_any_angle(angle):
+    """What the chart is for: the linearised increment of a rigid rotation by θ about z,
+    applied in the chart, is the rotation itself (a Cartesian extrapolation is off by
+    O(θ²) r)."""
+    p = _points()[1:]
+    c, s = math.cos(angle), math.sin(angle)
+    rotated = p @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+    velocity = np.column_stack([-p[:, 1], p[:, 0], np.zeros(len(p))])  # dp/dθ
+    dq = cylindrical_increment(p, angle * velocity, r_min=0.1)
+    assert np.abs(cylindrical_move(p, dq, r_min=0.1) - rotated).max() < 1e-12
+    cartesian = p + angle * velocity
+    assert np.abs(cartesian - rotated).max() > 0.01 * angle**2
+
+
+def test_fe_rod_chart_moves_its_nodes_about_the_helix_axis():
+    from helixfem.case import case_from_dict
+    from mesh.helix import build_rod_mesh
+    from solver.hyperelastic import FERod
+
+    case = case_from_dict({"geometry": {"coils": 1.0},
+                           "mesh": {"order": 1, "core_divisions": 1, "ring_divisions": 1,
+                                    "elements_per_coil": 6}})
+    rod = FERod(build_rod_mesh(case.geometry, case.mesh), case.geometry, case.material)
+    x = np.zeros(rod.n_dofs)
+    dq = np.zeros((rod.n_dofs // 3, 3))
+    dq[:, 1] = 0.7
+    moved = rod.positions(rod.chart_move(x, dq.ravel()))
+    c, s = math.cos(0.7), math.sin(0.7)
+    expected = rod.reference @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+    assert np.abs(moved - expected).max() < 1e-12
+    back = rod.chart_difference(x, rod.chart_move(x, dq.ravel())).reshape(-1, 3)
+    assert np.abs(back - dq).max() < 1e-12
