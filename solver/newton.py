@@ -39,6 +39,7 @@ __all__ = [
     "minimize_energy",
     "constrained_minimum",
     "ConstrainedResult",
+    "residual_resolution",
     "set_clamps",
 ]
 
@@ -283,6 +284,17 @@ def _converged(residuals: list[float], scale: float, controls: NewtonControls,
     ):
         return "stagnated"
     return ""
+
+
+def residual_resolution(model, x: np.ndarray, blocks: FreeBlocks,
+                        controls: NewtonControls) -> float:
+    """The smallest free residual ‖g_f‖ (N) the solvers resolve at x: the larger of the
+    convergence bound tolerance·max(‖g_c‖, force_floor) and the round-off level of the
+    forces (see _roundoff_level). A state whose residual is below it is an equilibrium
+    as far as any solver here can tell."""
+    g = np.asarray(model.gradient(x), dtype=float)
+    h_ff, _ = blocks.split(model.hessian(x))
+    return max(controls.tolerance * _scale(g, blocks, controls), _roundoff_level(h_ff, x))
 
 
 def _roundoff_level(h_ff: sp.csr_matrix, x: np.ndarray) -> float:

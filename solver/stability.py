@@ -29,6 +29,7 @@ from solver.newton import (
     NewtonResult,
     constrained_minimum,
     minimize_energy,
+    residual_resolution,
 )
 
 __all__ = [
@@ -177,30 +178,34 @@ class SnapOutcome:
     rounds: int
 
 
-#: the relaxation along the critical mode stops once the energy has dropped this much
-#: relative to |E|: ~1e6 × the round-off of E, so the descent that takes over sees its
-#: decrease ratio clearly, and never climbs back to the saddle above. Following the
-#: constrained family further costs one constrained Newton solve per doubling of the
-#: amplitude (measured on the 3D ci rod at its injection: 214 s per side, for a drop of
-#: 2e-7 of E, when the descent does the rest anyway).
-RELAX_DROP = 1e-8
+#: the relaxation along the critical mode hands over to the descent once the constrained
+#: minimum is this many times further from equilibrium (‖g_f‖ = |μ|·|mode|) than the
+#: solvers resolve (solver.newton.residual_resolution). Why a force and not an energy
+#: drop: next to a bifurcation of the 3D ci rod the critical eigenvalue is ~1e-9 N/mm,
+#: and at a mode amplitude of 0.5 mm (energy drop 1e-8·E) the restoring force was still
+#: below the round-off level of the forces (~1.5e-8 N): the descent accepted that state
+#: as an equilibrium at once, on the branch it was meant to leave.
+HANDOVER = 1e3
 
 
 def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, amplitude,
                       max_amplitude):
     """Follow the constrained minima x(ε) of E on mode·(x_f − x0_f) = sign·ε·|mode|², ε
-    doubling from ``amplitude``, while the energy falls and until it has dropped by
-    RELAX_DROP·|E(x0)|; returns (ε, E, x) of the lowest one, or None when the first
+    doubling from ``amplitude``, while the energy falls, until the state is clearly out
+    of equilibrium (HANDOVER); returns (ε, E, x) of the last one, or None when the first
     already fails to lower E(x0).
 
-    Along the family dE/dε = −μ|mode|² (μ the constraint's multiplier): it is left as
-    soon as μ ≤ 0 (E rises beyond). Each constrained solve starts from the secant
-    extrapolation of the last two minima (exact on the constraint), which follows the
-    curved family; a failed solve is retried with half the increment (4 times)."""
+    Along the family dE/dε = −μ|mode|² (μ the constraint's multiplier): the energy falls
+    while μ > 0, which decides where E changes by less than its round-off; the family
+    is left as soon as μ ≤ 0 (E rises beyond). Each constrained solve starts from the
+    secant extrapolation of the last two minima (exact on the constraint), which follows
+    the curved family; a failed solve is retried with half the increment (4 times)."""
     f = blocks.free
     d = sign * mode
+    d_norm = float(np.linalg.norm(d))
     e_best = float(model.energy(x0))
-    target = e_best - RELAX_DROP * max(abs(e_best), np.finfo(float).tiny)
+    noise = 100.0 * np.finfo(float).eps * abs(e_best)
+    handover = HANDOVER * residual_resolution(model, x0, blocks, controls)
     best = None
     x_prev, x, eps_prev, eps_cur = None, x0, 0.0, 0.0
     eps = amplitude
@@ -218,12 +223,15 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
             halvings += 1
             eps = 0.5 * (eps_cur + eps)
             continue
-        if not res.energy < e_best:
+        falling = res.energy < e_best - noise or (res.energy <= e_best + noise
+                                                  and res.multiplier > 0)
+        if not falling:
             break
-        best, e_best = res.x, res.energy
+        best, e_best = res.x, min(res.energy, e_best)
         x_prev, x, eps_prev, eps_cur = x, res.x, eps_cur, eps
-        if res.multiplier <= 0 or e_best <= target:
-            # E rises beyond (the minimum along the mode is passed), or the drop is clear
+        if res.multiplier <= 0 or abs(res.multiplier) * d_norm >= handover:
+            # E rises beyond (the minimum along the mode is passed), or the state is
+            # clearly out of equilibrium: the descent takes over
             break
         eps = eps_cur + 2.0 * (eps_cur - eps_prev) if halvings else 2.0 * eps_cur
     return None if best is None else (eps_cur, e_best, best)
@@ -245,9 +253,10 @@ def snap_to_stable(
 
     1. Along the critical ``mode`` (max-norm 1): follow the minima of E constrained to a
        growing mode amplitude ε = amplitude, 2·amplitude, … ≤ max_amplitude (default
-       1000·amplitude) while the energy falls, until it has dropped by RELAX_DROP·|E|
-       (solver.newton.constrained_minimum), on each side; the side that drops at the
-       smaller amplitude (then: lower) is kept, '+' on a tie (a symmetric bifurcation).
+       1000·amplitude) while the energy falls, until the state is clearly out of
+       equilibrium (HANDOVER; solver.newton.constrained_minimum), on each side; the
+       side that gets there at the smaller amplitude (then: the lower) is kept, '+' on
+       a tie (a symmetric bifurcation).
        Why constrained and not a straight move
        x + ε·mode: on the clamped helix the critical mode is soft (λ ~ 1e-8 N/mm against
        1e-4 for the next, measured on the 3-coil Kirchhoff rod) and a straight move meets

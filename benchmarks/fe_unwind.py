@@ -1,0 +1,140 @@
+"""Benchmark of the FE rod's whole protocol (stretch, then n0 → −n0) with the path
+follower: wall time, steps, Newton iterations, and where the time goes.
+
+    python benchmarks/fe_unwind.py [CASE_DIR] [--start CHECKPOINT] [--save FILE] [--steps]
+
+CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
+the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
+a snap alone). --steps prints a line per converged step. Ctrl-C prints the figures so
+far. Nothing is written; asserts nothing (the physics checks are in tests/).
+
+Buckets (wall seconds, inclusive of what they call): energy / gradient / tangent
+assembly (FERod evaluations at levels 0/1/2, cache hits excluded), factorisations,
+back-substitutions, eigenvalues (shift-invert Lanczos, whose solves are also counted as
+back-substitutions), snaps (whole descents, inclusive of their own assembly and
+factorisations).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import solver.linear as linear
+import solver.newton as newton
+import solver.path as path
+import solver.stability as stability
+from helixfem.case import load_case
+from solver.hyperelastic import FERod
+from solver.output import read_checkpoint, write_checkpoint
+from solver.path import PathError, controls_from_case, follow_path, waypoints_from_case
+from solver.run import record_from_arrays, record_to_arrays
+
+TIMES: dict[str, float] = defaultdict(float)
+COUNTS: dict[str, int] = defaultdict(int)
+
+
+def _timed(name, fn):
+    def wrapper(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            TIMES[name] += time.perf_counter() - t
+            COUNTS[name] += 1
+    return wrapper
+
+
+def _instrument(model: FERod) -> None:
+    evaluate = model._evaluate
+    names = {0: "energy", 1: "gradient", 2: "tangent"}
+
+    def timed_evaluate(x, level):
+        hit = (model._cache_x is not None and model._cache.get("level", -1) >= level
+               and (model._cache_x.shape == x.shape) and (model._cache_x == x).all())
+        return evaluate(x, level) if hit else _timed(names[level], evaluate)(x, level)
+
+    model._evaluate = timed_evaluate
+
+    def factorize(matrix, method="auto"):
+        factor = _timed("factorise", linear.factorize)(matrix, method)
+        factor.solve = _timed("back-substitute", factor.solve)
+        return factor
+
+    newton.factorize = stability.factorize = factorize
+    stability.lowest_eigenpairs = _timed("eigenvalues", stability.lowest_eigenpairs)
+    path.snap_to_stable = _timed("snaps", path.snap_to_stable)
+
+
+def _report(wall, records, model):
+    steps = len(records)
+    iterations = sum(r.iterations for r in records)
+    events = [r for r in records if r.event]
+    print(f"\ndofs {model.n_dofs}, steps {steps}, Newton iterations {iterations} "
+          f"(events' descents included), cuts {sum(r.cuts for r in records)}, "
+          f"wall {wall:.1f} s")
+    for r in events:
+        info = r.event_info or {}
+        print(f"  {r.event:10s} n = {r.n:.5f}: M {info.get('torque_before', float('nan')):.5g}"
+              f" → {info.get('torque_after', float('nan')):.5g} N·mm, released "
+              f"{info.get('energy_released', float('nan')):.3g} N·mm, descent iterations "
+              f"{info.get('descent_iterations')}")
+    print(f"{'bucket':16s} {'calls':>7s} {'seconds':>9s} {'share':>6s}")
+    for name in ("energy", "gradient", "tangent", "factorise", "back-substitute",
+                 "eigenvalues", "snaps"):
+        print(f"{name:16s} {COUNTS[name]:7d} {TIMES[name]:9.1f} "
+              f"{100 * TIMES[name] / max(wall, 1e-9):5.0f}%")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("case", nargs="?", default="cases/ci", type=Path)
+    ap.add_argument("--start", type=Path, help="a checkpoint.npz to resume from")
+    ap.add_argument("--steps", action="store_true", help="print every converged step")
+    ap.add_argument("--save", type=Path, help="write each converged state here (a "
+                    "checkpoint.npz for --start, e.g. to time the snap that follows)")
+    args = ap.parse_args()
+
+    from solver.run import load_or_build_mesh
+
+    class _Dir:  # load_or_build_mesh only needs .mesh
+        mesh = args.case / "mesh"
+
+    case = load_case(args.case / "case.toml")
+    mesh_dir = _Dir()
+    if not (mesh_dir.mesh / "helix.vtu").exists():
+        from mesh.helix import build_rod_mesh
+        rod_mesh = build_rod_mesh(case.geometry, case.mesh)
+    else:
+        rod_mesh = load_or_build_mesh(case, mesh_dir, print)
+    model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order)
+    _instrument(model)
+    start = record_from_arrays(read_checkpoint(args.start)) if args.start else None
+    records = []
+    t0 = time.perf_counter()
+
+    def on_step(r):
+        records.append(r)
+        if args.save:
+            write_checkpoint(args.save, record_to_arrays(r, 0, 0))
+        if args.steps or r.event:
+            print(f"{r.step:5d} n={r.n:9.5f} z={r.z:8.3f} M={r.loads.torque:10.5f} "
+                  f"T={r.loads.tension:9.5f} it={r.iterations:3d} cuts={r.cuts} "
+                  f"h={r.step_size:.4g} λ={r.min_eigenvalue:.3g} {r.event} "
+                  f"{time.perf_counter() - t0:7.1f}s", flush=True)
+
+    try:
+        follow_path(model, waypoints_from_case(case), controls_from_case(case),
+                    on_step=on_step, start=start, linear_solver=case.solver.linear_solver,
+                    stability=case.solver.stability, keep_states=False)
+    except PathError as exc:
+        print(f"stopped: {exc}")
+    except KeyboardInterrupt:
+        print("interrupted")
+    _report(time.perf_counter() - t0, records, model)
+
+
+if __name__ == "__main__":
+    main()
