@@ -189,11 +189,11 @@ HANDOVER = 1e3
 
 
 def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, amplitude,
-                      max_amplitude):
+                      max_amplitude, steps=None):
     """Follow the constrained minima x(ε) of E on mode·(x_f − x0_f) = sign·ε·|mode|², ε
     doubling from ``amplitude``, while the energy falls, until the state is clearly out
-    of equilibrium (HANDOVER); returns (ε, E, x) of the last one, or None when the first
-    already fails to lower E(x0).
+    of equilibrium (HANDOVER) or after ``steps`` minima; returns (ε, E, x) of the last
+    one, or None when the first already fails to lower E(x0).
 
     Along the family dE/dε = −μ|mode|² (μ the constraint's multiplier): the energy falls
     while μ > 0, which decides where E changes by less than its round-off; the family
@@ -229,7 +229,8 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
             break
         best, e_best = res.x, min(res.energy, e_best)
         x_prev, x, eps_prev, eps_cur = x, res.x, eps_cur, eps
-        if res.multiplier <= 0 or abs(res.multiplier) * d_norm >= handover:
+        if (res.multiplier <= 0 or abs(res.multiplier) * d_norm >= handover
+                or (steps is not None and eps_cur >= amplitude * 2 ** (steps - 1))):
             # E rises beyond (the minimum along the mode is passed), or the state is
             # clearly out of equilibrium: the descent takes over
             break
@@ -254,9 +255,8 @@ def snap_to_stable(
     1. Along the critical ``mode`` (max-norm 1): follow the minima of E constrained to a
        growing mode amplitude ε = amplitude, 2·amplitude, … ≤ max_amplitude (default
        1000·amplitude) while the energy falls, until the state is clearly out of
-       equilibrium (HANDOVER; solver.newton.constrained_minimum), on each side; the
-       side that gets there at the smaller amplitude (then: the lower) is kept, '+' on
-       a tie (a symmetric bifurcation).
+       equilibrium (HANDOVER; solver.newton.constrained_minimum), on the side whose
+       first constrained minimum is the lower ('+' on a tie: a symmetric bifurcation).
        Why constrained and not a straight move
        x + ε·mode: on the clamped helix the critical mode is soft (λ ~ 1e-8 N/mm against
        1e-4 for the next, measured on the 3-coil Kirchhoff rod) and a straight move meets
@@ -277,20 +277,27 @@ def snap_to_stable(
     for rounds in range(1, max_rounds + 1):
         e0 = float(model.energy(x_cur))
         starts = []
+        noise = 1e-10 * abs(e0)
         if mode is not None:
+            # probe both sides with the first constrained minimum, then follow only the
+            # lower (the side the rod takes; '+' on a tie: a symmetric bifurcation, whose
+            # sides are mirror images). Following both cost twice (measured on the ci
+            # rod's injection: 291 s and 387 s to the same amplitude and energy).
+            probes = []
             for sign in (1, -1):
+                probe = _relax_along_mode(model, x_cur, mode, sign, blocks, controls,
+                                          linear_solver, amplitude, top, steps=1)
+                if probe is not None:
+                    probes.append((round(probe[1] / noise) if noise > 0 else probe[1],
+                                   -sign))
+            if probes:
+                sign = -min(probes)[1]
                 relaxed = _relax_along_mode(model, x_cur, mode, sign, blocks, controls,
                                             linear_solver, amplitude, top)
                 if relaxed is not None:
-                    starts.append((relaxed[0], relaxed[1], sign, relaxed[2]))
+                    starts.append((relaxed[1], sign, relaxed[2]))
         if not starts:
-            starts = [(0.0, e0, 1, x_cur)]
-        # descend from the side where the energy falls faster (the one the rod takes):
-        # the smaller amplitude to the drop, then the lower energy there; '+' on a tie
-        # (a symmetric bifurcation: the two sides are mirror images)
-        noise = 1e-10 * max(abs(e0), abs(min(t[1] for t in starts)))
-        starts.sort(key=lambda t: (t[0], round(t[1] / noise) if noise > 0 else t[1], -t[2]))
-        starts = [(e, sign, y) for _eps, e, sign, y in starts[:1]]
+            starts = [(e0, 1, x_cur)]
         shift = 2.0 * max(-lam, 0.0) if math.isfinite(lam) else 0.0
         best = None
         for _e, sign, y in starts:
