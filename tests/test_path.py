@@ -527,6 +527,16 @@ def test_resume_reproduces_the_run_bit_for_bit(predictor):
 
 
 def test_ctrl_c_propagates_after_the_step_is_delivered():
+    # Python's own Ctrl-C handler, also when the suite runs as a background job (whose
+    # shell starts it with SIGINT ignored, and then nothing would be raised)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _ctrl_c_during_delivery()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _ctrl_c_during_delivery():
     m = Chain(m=4, length=10.0)
     controls = PathControls(initial_step=0.01, min_step=1e-4, max_step=0.01, z_scale=10.0)
     written = []
