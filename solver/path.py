@@ -63,6 +63,11 @@ __all__ = [
 ]
 
 
+#: Newton's stall limit on the path (solver.newton.NewtonControls.stall_iterations): a cut
+#: step costs less than a Newton that stopped converging
+STALL_ITERATIONS = 3
+
+
 @dataclass(frozen=True)
 class PathControls:
     """Step control of :func:`follow_path`. Step sizes are distances in the normalised
@@ -109,7 +114,8 @@ class PathControls:
     predictor: str = "linear"
     jump_tolerance: float = 0.2
     release_tolerance: float = 1e-9
-    newton: NewtonControls = field(default_factory=lambda: NewtonControls(stall_iterations=3))
+    newton: NewtonControls = field(
+        default_factory=lambda: NewtonControls(stall_iterations=STALL_ITERATIONS))
 
     def __post_init__(self):
         if not 0 < self.min_step <= self.initial_step <= self.max_step:
@@ -139,7 +145,7 @@ def controls_from_case(case, **overrides) -> PathControls:
         length_scale=max(g.radius, g.thickness),
         predictor=getattr(s, "predictor", "linear"),
         newton=NewtonControls(tolerance=s.tolerance, max_iterations=s.max_iterations,
-                              stall_iterations=3),
+                              stall_iterations=STALL_ITERATIONS),
     )
     base.update(overrides)
     return PathControls(**base)
@@ -389,8 +395,9 @@ def _predict(model, state: _State, stage: int, arc_new: float, n: float, z: floa
 
     A model with a chart (chart_increment / chart_difference / chart_move, see
     solver/model.py) has both extrapolations done in its coordinates instead of the
-    dofs': the FE rod's cylindrical ones make a rotation about the axis exact, which
-    removes the O(h³) bulk error the quadratic one still leaves (solver/chart.py).
+    dofs': the FE rod's cylindrical ones make a rotation about the axis exact; on the ci
+    rod's unwinding the error stays O(h³) but its constant is 5× smaller
+    (solver/chart.py). The predictor of lower energy is used (_lower_energy).
     """
     y = set_clamps(model, state.x, n, z)
     if controls.predictor == "none" or state.lin.factor is None:
