@@ -9,10 +9,15 @@ import numpy as np
 
 from solver.output import complete_lines
 
+#: columns that hold text even when every cell is empty (a run without snaps has an empty
+#: ``event`` column, which must not read as NaN: NaN is truthy, every state a snap)
+TEXT_COLUMNS = ("state", "event")
+
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:
     """Columns of a CSV file: numeric columns as float arrays (NaN for empty cells),
-    the others (``state``, ``event``) as arrays of strings. A torn last line is dropped."""
+    the others (TEXT_COLUMNS and any non-numeric one) as arrays of strings. A torn last
+    line is dropped."""
     rows = list(csv.reader(complete_lines(Path(path).read_text(encoding="utf-8")).splitlines()))
     if not rows:
         return {}
@@ -20,6 +25,9 @@ def read_table(path: str | Path) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for j, name in enumerate(header):
         col = [r[j] for r in body]
+        if name in TEXT_COLUMNS:
+            out[name] = np.array(col, dtype=object)
+            continue
         try:
             out[name] = np.array([float(v) if v != "" else np.nan for v in col], dtype=float)
         except ValueError:

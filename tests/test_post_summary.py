@@ -84,3 +84,15 @@ def test_traction_check_is_relative_to_the_largest_load():
     assert c["tension"]["max_relative_difference"] == pytest.approx(0.001)
     assert traction_check({"n": np.arange(2.0), "torque": np.ones(2)}) is None
     assert math.isfinite(c["torque"]["median_relative_difference"])
+
+
+def test_an_empty_event_column_reads_as_text_not_nan(tmp_path):
+    """A run without snaps leaves the event column empty: it must read as '' (no event),
+    not as NaN, which is truthy and made every state a snap in the plots."""
+    from postprocess.tables import read_table
+
+    f = tmp_path / "history.csv"
+    f.write_text("step,n,torque,event\n0,9.5,0.0,\n1,9.4,0.01,\n")
+    table = read_table(f)
+    assert [bool(e) for e in table["event"]] == [False, False]
+    assert table["torque"].dtype == float
