@@ -59,7 +59,9 @@ class NewtonControls:
                       stagnation_ratio · tolerance · scale (round-off floor); 0 disables.
     armijo            sufficient-decrease constant of the line search.
     max_backtracks    halvings of the step in the line search (2^-10 ≈ 1e-3 by default).
-    descent_iterations  iteration budget of :func:`minimize_energy` (a snap can travel far).
+    descent_iterations  iteration budget of :func:`minimize_energy` (a snap can travel far:
+                      the injection of the 3D ci rod took 1 727 iterations; 1 000, the
+                      earlier budget, stopped it unconverged).
     stall_iterations  :func:`newton_solve` gives up ('diverging') after this many
                       iterations in a row that did not halve the residual, while it is
                       > 1e4× the tolerance; 0 never. For a path follower, whose cut step
@@ -72,7 +74,7 @@ class NewtonControls:
     stagnation_ratio: float = 1e3
     armijo: float = 1e-4
     max_backtracks: int = 10
-    descent_iterations: int = 1000
+    descent_iterations: int = 5000
     stall_iterations: int = 0
 
 
