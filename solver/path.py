@@ -176,7 +176,7 @@ class StepRecord:
                     tension_before, alpha_before, perversions_before,
                     min_eigenvalue_before), after (energy_after, torque_after,
                     tension_after, alpha_after, perversions_after), work (mandrel
-                    work from before to after along the lost branch, N·mm, first order),
+                    work from before to after, N·mm, trapezoidal),
                     energy_released = energy_before + work − energy_after, the bracket
                     of the critical point (n_lo, z_lo, n_hi, z_hi), descent_iterations,
                     descent_rounds, mode_sign.
@@ -559,7 +559,13 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     g_after = outcome.result.gradient
     loads_after = model.loads(outcome.x, g_after)
     c = blocks.clamped
-    work = float(g_from[c] @ (outcome.x[c] - x_before[c])) if kind == "fold" else 0.0
+    # trapezoidal, as in _jumped: its error is O(Δ³) where the descent found the same
+    # branch again, so such a non-snap releases ~nothing; the first-order g_A·Δx_c left
+    # O(Δ²) ~ 1e-9·E there (measured on the ci rod's mixed state, Δn ~ 1e-4), above
+    # release_tolerance, and each was reported as a 'snap'. For a real snap Δx_c is the
+    # located bracket, and the jump of g_c across it changes the work negligibly.
+    work = (0.5 * float((g_from[c] + g_after[c]) @ (outcome.x[c] - x_before[c]))
+            if kind == "fold" else 0.0)
     chi_b, chi_a = model.chirality(x_before), model.chirality(outcome.x)
     n_lo, z_lo = segments.point(stage, arc)
     info = dict(
