@@ -203,6 +203,9 @@ class Protocol:
     min_step: float = _key(1e-5, "smallest step before the run stops",
                            check=_positive, allowed="> 0")
     max_step: float = _key(0.02, "largest step", check=_positive, allowed="> 0")
+    stretch_max_step: float = _key(
+        0.0, "largest step on the segments at constant n (the stretch); 0: max_step",
+        check=_nonneg, allowed=">= 0 (0: max_step)")
 
     def waypoints(self, geometry: Geometry) -> list[tuple[float, float]]:
         """All vertices of the path as (n, z/L), starting with the natural state."""
@@ -377,6 +380,10 @@ def _validate(case: Case, source: str) -> None:
                 f"thickness {g.thickness}: increase pitch or decrease thickness"
             )
     p = case.protocol
+    if 0 < p.stretch_max_step < p.min_step:
+        raise CaseError(
+            f"{source}: [protocol] stretch_max_step must be 0 or >= min_step = "
+            f"{p.min_step}, got {p.stretch_max_step}")
     if p.min_step > p.initial_step or p.initial_step > p.max_step:
         raise CaseError(
             f"{source}: [protocol] steps must satisfy min_step <= initial_step <= max_step, "

@@ -96,6 +96,9 @@ class PathControls:
     release_tolerance                   a snap that releases less than this fraction of
                                         the energy and keeps the perversion count is
                                         reported as a regular step (no event).
+    segment_max_steps                   per segment of the path, its largest step
+                                        (replacing max_step there); () for max_step
+                                        everywhere.
     newton                              nonlinear solver settings.
     """
 
@@ -114,6 +117,7 @@ class PathControls:
     predictor: str = "linear"
     jump_tolerance: float = 0.2
     release_tolerance: float = 1e-9
+    segment_max_steps: tuple = ()
     newton: NewtonControls = field(
         default_factory=lambda: NewtonControls(stall_iterations=STALL_ITERATIONS))
 
@@ -130,11 +134,25 @@ class PathControls:
                 f"predictor '{self.predictor}': allowed 'quadratic', 'linear', 'none'")
         if self.n_scale <= 0 or self.z_scale <= 0:
             raise ValueError("n_scale and z_scale must be > 0")
+        if any(not cap >= self.min_step for cap in self.segment_max_steps):
+            raise ValueError(f"segment_max_steps must be >= min_step, got "
+                             f"{self.segment_max_steps}")
+
+    def max_step_on(self, stage: int) -> float:
+        """The largest step on segment ``stage``."""
+        caps = self.segment_max_steps
+        return float(caps[stage]) if stage < len(caps) else self.max_step
 
 
 def controls_from_case(case, **overrides) -> PathControls:
     """PathControls from a case's [protocol] and [solver] tables (helixfem.case)."""
     p, s, g = case.protocol, case.solver, case.geometry
+    points = p.waypoints(g)
+    # segments at constant n stretch the rod: no snap there, so the stretch may have its
+    # own, larger cap (measured on fig3's stretch: 0.04 instead of 0.01 gave the same end
+    # state to 6 digits with 21 steps instead of 66, 712 s instead of 2 312 s)
+    caps = tuple(p.stretch_max_step if (p.stretch_max_step > 0 and abs(b[0] - a[0]) < 1e-12)
+                 else p.max_step for a, b in zip(points[:-1], points[1:], strict=True))
     base = dict(
         initial_step=p.initial_step,
         min_step=p.min_step,
@@ -144,6 +162,7 @@ def controls_from_case(case, **overrides) -> PathControls:
         z_scale=g.length,
         length_scale=max(g.radius, g.thickness),
         predictor=getattr(s, "predictor", "linear"),
+        segment_max_steps=caps,
         newton=NewtonControls(tolerance=s.tolerance, max_iterations=s.max_iterations,
                               stall_iterations=STALL_ITERATIONS),
     )
@@ -456,7 +475,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
     """One accepted step (with its cuts, and a snap if the path lost stability)."""
     stage, arc = state.stage, state.arc
     seg_len = segments.lengths[stage]
-    h_try = state.h
+    h_try = min(state.h, controls.max_step_on(stage))
     cuts = 0
     newton_iterations = 0
     while True:
@@ -476,7 +495,8 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
             if not stability or lin_new.stable:
                 base = state.h if cuts == 0 else step_len
                 fast = cuts == 0 and res.iterations <= controls.fast_iterations
-                h_next = min(base * controls.growth, controls.max_step) if fast else base
+                h_next = (min(base * controls.growth, controls.max_step_on(stage)) if fast
+                          else base)
                 same = state.stage == stage and state.arc < arc_new
                 new = _State(res.x, res.gradient, res.energy, lin_new, stage, arc_new, n_new,
                              z_new, max(h_next, controls.min_step), state.step + 1,

@@ -76,6 +76,7 @@ BAD = [
     ({"protocol": {"path": [["a", 0.5]]}}, ["path[0]", "two numbers"]),
     ({"protocol": {"path": 0.5}}, ["[protocol] path", "list"]),
     ({"protocol": {"min_step": 0.1}}, ["min_step <= initial_step"]),
+    ({"protocol": {"stretch_max_step": 1e-7}}, ["stretch_max_step must be 0 or >= min_step"]),
     ({"geometry": {"radius": float("nan")}}, ["radius", "finite"]),
 ]
 

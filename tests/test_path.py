@@ -430,6 +430,20 @@ def test_waypoints_are_hit_exactly():
                                                 abs=1e-12)
 
 
+def test_each_segment_keeps_its_own_largest_step():
+    """segment_max_steps: a large cap on the first segment, a small one on the second;
+    the step carried over a waypoint is clipped to the new segment's cap at once."""
+    m = Chain(m=4, length=10.0)
+    path = [(1.0, 10.0), (1.0, 20.0), (0.5, 20.0)]
+    controls = PathControls(initial_step=0.01, min_step=1e-5, max_step=0.4, z_scale=10.0,
+                            segment_max_steps=(0.2, 0.03))
+    _, recs = _run(m, path, controls)
+    first = [r.step_size for r in recs[1:] if r.stage == 0]
+    second = [r.step_size for r in recs if r.stage == 1 and r.step_size > 0]
+    assert max(first) == pytest.approx(0.2) and max(second) <= 0.03 + 1e-15
+    assert second[0] <= 0.03 + 1e-15 and all(r.cuts == 0 for r in recs)
+
+
 def test_min_step_failure_is_clear_and_keeps_the_steps():
     m = Chain(m=4, length=10.0)  # E = inf once z <= 0: the path cannot pass z = 0
     controls = PathControls(initial_step=0.05, min_step=1e-3, max_step=0.1, z_scale=10.0)
@@ -592,6 +606,10 @@ def test_controls_and_waypoints_from_case():
     assert c.newton.tolerance == case.solver.tolerance and c.predictor == "quadratic"
     assert controls_from_case(
         case_from_dict({"solver": {"predictor": "linear"}})).predictor == "linear"
+    # the stretch (constant n) may have its own cap; 0 means max_step
+    assert c.segment_max_steps == (0.02, 0.02)
+    capped = controls_from_case(case_from_dict({"protocol": {"stretch_max_step": 0.05}}))
+    assert capped.segment_max_steps == (0.05, 0.02) and capped.max_step_on(1) == 0.02
     wp = waypoints_from_case(case)
     assert wp[0] == (9.5, pytest.approx(g.z0))
     assert wp[1] == (9.5, pytest.approx(0.82 * g.length)) and wp[2][0] == -9.5
