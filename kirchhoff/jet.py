@@ -31,11 +31,34 @@ def _outer(a, b):
     return a[..., :, None] * b[..., None, :]
 
 
+# The stencils' dependence patterns are few and fixed, while the operations on them run
+# hundreds of thousands of times per path (330 k products on the 3-coil rod): the unions
+# of index sets and the positions of one set in another are computed once per pair.
+_UNIONS: dict[tuple, tuple] = {}
+_POSITIONS: dict[tuple, np.ndarray] = {}
+
+
+def _union(a: tuple, b: tuple) -> tuple:
+    key = (a, b)
+    idx = _UNIONS.get(key)
+    if idx is None:
+        idx = _UNIONS[key] = tuple(sorted(set(a) | set(b)))
+    return idx
+
+
+def _positions(inner: tuple, outer: tuple) -> np.ndarray:
+    key = (inner, outer)
+    pos = _POSITIONS.get(key)
+    if pos is None:
+        pos = _POSITIONS[key] = np.searchsorted(outer, inner)
+    return pos
+
+
 def _common(a, b):
     """a and b embedded over the union of their inputs."""
     if a.idx == b.idx:
         return a, b
-    idx = tuple(sorted(set(a.idx) | set(b.idx)))
+    idx = _union(a.idx, b.idx)
     return a.embed(idx), b.embed(idx)
 
 
@@ -64,7 +87,7 @@ class Jet:
         """The same jet with derivatives over the inputs ``idx`` (a superset of self.idx)."""
         if idx == self.idx:
             return self
-        pos = np.searchsorted(idx, self.idx)
+        pos = _positions(self.idx, idx)
         n, m = self.v.shape[0], len(idx)
         g = np.zeros((n, m))
         g[:, pos] = self.g
