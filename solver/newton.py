@@ -189,6 +189,19 @@ def _try_factorize(matrix: sp.spmatrix, method: str) -> Factor | None:
     return factor
 
 
+def _start(model, x0: np.ndarray):
+    """(x, E, g, None) at a copy of x0, or (x, E, g, result) with the failed NewtonResult
+    when E is inf (an inverted element) or g is not finite."""
+    x = np.array(x0, dtype=float, copy=True)
+    e = _finite_energy(model, x)
+    if not math.isfinite(e):
+        return x, e, None, NewtonResult(x, False, 0, "inadmissible", energy=e)
+    g = np.asarray(model.gradient(x), dtype=float)
+    if not np.all(np.isfinite(g)):
+        return x, e, g, NewtonResult(x, False, 0, "nan", energy=e)
+    return x, e, g, None
+
+
 def newton_solve(
     model,
     x0: np.ndarray,
@@ -214,13 +227,9 @@ def newton_solve(
     """
     blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
     f = blocks.free
-    x = np.array(x0, dtype=float, copy=True)
-    e = _finite_energy(model, x)
-    if not math.isfinite(e):
-        return NewtonResult(x, False, 0, "inadmissible", energy=e)
-    g = np.asarray(model.gradient(x), dtype=float)
-    if not np.all(np.isfinite(g)):
-        return NewtonResult(x, False, 0, "nan", energy=e)
+    x, e, g, failed = _start(model, x0)
+    if failed is not None:
+        return failed
     residuals: list[float] = []
     backtracks = 0
     iterations = 0
@@ -366,13 +375,9 @@ def minimize_energy(
     """
     blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
     f = blocks.free
-    x = np.array(x0, dtype=float, copy=True)
-    e = _finite_energy(model, x)
-    if not math.isfinite(e):
-        return NewtonResult(x, False, 0, "inadmissible", energy=e)
-    g = np.asarray(model.gradient(x), dtype=float)
-    if not np.all(np.isfinite(g)):
-        return NewtonResult(x, False, 0, "nan", energy=e)
+    x, e, g, failed = _start(model, x0)
+    if failed is not None:
+        return failed
     tau = max(float(shift), 0.0)
     good, just_raised = 0, False
     residuals: list[float] = []
