@@ -13,7 +13,6 @@ average is printed with them.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -202,9 +201,56 @@ def bench_linear(args):
             print(f"{name:42s} failed: {type(exc).__name__}: {exc}")
 
 
-def bench_convergence(args):
+def _solve_by_path(rod, g, target, args):
+    """The stretch (n0, z0) → target by the path follower, stability off; the state."""
     from solver.newton import NewtonControls
     from solver.path import PathControls, follow_path
+
+    controls = PathControls(initial_step=args.step, max_step=args.step, min_step=1e-5,
+                            n_scale=abs(g.coils), z_scale=g.length,
+                            length_scale=max(g.radius, g.thickness),
+                            predictor=args.predictor,
+                            newton=NewtonControls(tolerance=1e-8, max_iterations=25))
+    t = time.perf_counter()
+
+    def progress(rec, t0=t):
+        if args.verbose:
+            print(f"  step {rec.step}: z/L {rec.z / g.length:.4f}, {rec.iterations} "
+                  f"iterations, T {rec.loads.tension:.5g} N, "
+                  f"{time.perf_counter() - t0:.0f} s", flush=True)
+
+    res = follow_path(rod, [(g.coils, g.z0), target], controls, stability=False,
+                      linear_solver=args.linear_solver, keep_states=False,
+                      progress=progress)
+    its = sum(r.iterations for r in res.records)
+    return res.last.x, f"path: {len(res.records)} states, {its} Newton iterations"
+
+
+def _solve_from(rod, x0, target, args):
+    """Newton at the target from x0 (clamps reset to the target's values), or None."""
+    from solver.newton import NewtonControls, newton_solve, set_clamps
+
+    out = newton_solve(rod, set_clamps(rod, x0, *target),
+                       NewtonControls(tolerance=1e-8, max_iterations=40),
+                       linear_solver=args.linear_solver)
+    if not out.converged:
+        print(f"  Newton from the transferred state failed ({out.reason}, residuals "
+              + " ".join(f"{r:.1e}" for r in out.residuals[-4:]) + ")", flush=True)
+        return None, ""
+    return out.x, (f"Newton from the transferred state: {out.iterations} iterations, "
+                   f"{out.backtracks} halvings, residual {out.residuals[0]:.2e} → "
+                   f"{out.residuals[-1]:.2e} N")
+
+
+def bench_convergence(args):
+    """M and T at (n0, z/L) on a list of meshes. The first mesh is solved by the path
+    follower (or starts from ``--start``, a checkpoint.npz at the target on that mesh);
+    with ``--transfer`` each later mesh starts Newton at the target from the finest
+    solved mesh's state carried over by mesh.transfer (in the rod's (s, u, v) coordinates),
+    and falls back to the path when Newton fails. A transferred start finds the same
+    equilibrium branch as the path: the stretched (+) helix has no other stable state
+    nearby, and the loads of the mesh where both were run are printed for comparison."""
+    from mesh.transfer import transfer_nodal_field
     from solver.tractions import clamp_traction_loads
 
     case = default_case()
@@ -213,60 +259,83 @@ def bench_convergence(args):
     specs = [MeshSpec(core_divisions=c, ring_divisions=r, elements_per_coil=e)
              for c, r, e in args.meshes]
     rows = []
-    for spec in specs:
+    previous = None  # (mesh, displacement (N, 3)) of the finest mesh solved so far
+    for k, spec in enumerate(specs):
+        t = time.perf_counter()
         mesh = build_rod_mesh(g, spec)
         rod = FERod(mesh, g, case.material)
-        controls = PathControls(initial_step=args.step, max_step=args.step, min_step=1e-5,
-                                n_scale=abs(g.coils), z_scale=g.length,
-                                length_scale=max(g.radius, g.thickness),
-                                predictor=args.predictor,
-                                newton=NewtonControls(tolerance=1e-8, max_iterations=25))
-        t = time.perf_counter()
-
-        def progress(rec, t0=t):
-            if args.verbose:
-                print(f"  step {rec.step}: z/L {rec.z / g.length:.4f}, {rec.iterations} "
-                      f"iterations, T {rec.loads.tension:.5g} N, "
-                      f"{time.perf_counter() - t0:.0f} s", flush=True)
-
-        res = follow_path(rod, [(g.coils, g.z0), target], controls, stability=False,
-                          linear_solver=args.linear_solver, keep_states=False,
-                          progress=progress)
+        x, how = None, ""
+        if k == 0 and args.start is not None:
+            x0 = np.load(args.start)["x"]
+            if x0.size != rod.n_dofs:
+                raise SystemExit(f"--start has {x0.size} dofs, the first mesh {rod.n_dofs}")
+            x, how = _solve_from(rod, x0, target, args)
+        elif previous is not None and args.transfer:
+            x0 = transfer_nodal_field(previous[0], previous[1], mesh).ravel()
+            x, how = _solve_from(rod, x0, target, args)
+        if x is None:
+            x, how = _solve_by_path(rod, g, target, args)
         dt = time.perf_counter() - t
-        last = res.last
-        x = res.last.x if res.last.x is not None else None
-        L = last.loads
-        tr = clamp_traction_loads(rod, x) if x is not None else None
-        rows.append((spec, rod.n_dofs, L.torque, L.tension))
-        extra = (f", traction M {tr['torque_traction']:.6g} T {tr['tension_traction']:.6g}"
-                 if tr is not None else "")
+        if previous is None or mesh.n_nodes > previous[0].n_nodes:
+            previous = (mesh, x.reshape(-1, 3))  # transfer from the finest so far
+        loads = rod.loads(x, rod.gradient(x))
+        tr = clamp_traction_loads(rod, x)
+        rows.append((spec, rod.n_dofs, loads.torque, loads.tension))
         print(f"core {spec.core_divisions} ring {spec.ring_divisions} per-coil "
-              f"{spec.elements_per_coil}: {rod.n_dofs} dofs, z/L {last.z / g.length:.4f}, "
-              f"M {L.torque:.6g} N·mm, T {L.tension:.6g} N{extra}; "
-              f"{len(res.records)} states, {dt:.0f} s  [{_load()}]", flush=True)
+              f"{spec.elements_per_coil}: {rod.n_dofs} dofs, M {loads.torque:.7g} N·mm, "
+              f"T {loads.tension:.7g} N (bottom {loads.torque_bottom:.7g}, "
+              f"{loads.tension_bottom:.7g}), traction M {tr['torque_traction']:.7g} "
+              f"T {tr['tension_traction']:.7g}; {how}; {dt:.0f} s  [{_load()}]",
+              flush=True)
     try:  # the Kirchhoff biphasic model's pure (+) state, an independent reference
         from kirchhoff.biphasic import equilibrium, paper_rod
 
         ref = equilibrium(paper_rod(), target[0], target[1])
         print(f"biphasic ({ref.state}) at the same (n, z): M {ref.torque:.6g} N·mm, "
-              f"T {ref.tension:.6g} N; FE/biphasic − 1 per mesh: " + ", ".join(
-                  f"M {r[2] / ref.torque - 1:+.2e} T {r[3] / ref.tension - 1:+.2e}"
-                  for r in rows))
+              f"T {ref.tension:.6g} N")
     except ImportError:
         pass
+    finest = rows[-1]
+    print("relative to the last (finest) mesh:")
+    for spec, dofs, m, tt in rows:
+        print(f"  core {spec.core_divisions} ring {spec.ring_divisions} per-coil "
+              f"{spec.elements_per_coil:3d} ({dofs:7d} dofs): M {m / finest[2] - 1:+.3%}, "
+              f"T {tt / finest[3] - 1:+.3%}")
     if len(rows) >= 3:
-        for k, name in ((2, "M"), (3, "T")):
-            f1, f2, f3 = (r[k] for r in rows[-3:])
-            ratio = args.refinement
-            if (f2 - f1) * (f3 - f2) > 0 and abs(f3 - f2) > 0:
-                p = math.log(abs(f2 - f1) / abs(f3 - f2)) / math.log(ratio)
-                extrap = f3 + (f3 - f2) / (ratio**p - 1)
-                print(f"{name}: observed order {p:.2f} (refinement ratio {ratio}), "
-                      f"Richardson estimate {extrap:.6g}, finest-mesh error "
-                      f"{abs(f3 - extrap) / abs(extrap):.2e}")
-            else:
-                print(f"{name}: differences {f2 - f1:.3g}, {f3 - f2:.3g}: not monotone, "
-                      "no order")
+        _observed_order(rows[-3:])
+
+
+def _observed_order(rows):
+    """Observed order p of M and T over three meshes of one uniform refinement family
+    (every division scaled by the same factor, h ∝ 1/elements_per_coil): the root of
+    (f1 − f2)/(f2 − f3) = (h1^p − h2^p)/(h2^p − h3^p), and the Richardson estimate."""
+    from scipy.optimize import brentq
+
+    h = np.array([1.0 / r[0].elements_per_coil for r in rows])
+    ratios = np.array([(r[0].core_divisions / r[0].elements_per_coil,
+                        r[0].ring_divisions / r[0].elements_per_coil) for r in rows])
+    if not np.allclose(ratios, ratios[0]):
+        print("the last three meshes are not one uniform refinement family: no order")
+        return
+    for k, name in ((2, "M"), (3, "T")):
+        f1, f2, f3 = (r[k] for r in rows)
+        if not ((f2 - f1) * (f3 - f2) > 0 and abs(f3 - f2) > 0):
+            print(f"{name}: differences {f2 - f1:.3g}, {f3 - f2:.3g}: not monotone, no order")
+            continue
+        target = (f1 - f2) / (f2 - f3)
+
+        def mismatch(p, target=target):
+            return (h[0]**p - h[1]**p) / (h[1]**p - h[2]**p) - target
+
+        try:
+            p = brentq(mismatch, 0.05, 20.0)
+        except ValueError:
+            print(f"{name}: ratio of differences {target:.3g} outside orders 0.05–20")
+            continue
+        extrap = f3 - (f2 - f3) * h[2]**p / (h[1]**p - h[2]**p)
+        print(f"{name}: observed order {p:.2f} (h ∝ 1/per-coil {h[0]**-1:.0f}, "
+              f"{h[1]**-1:.0f}, {h[2]**-1:.0f}), Richardson estimate {extrap:.7g}, "
+              f"finest-mesh error {abs(f3 - extrap) / abs(extrap):.2e}")
 
 
 def bench_floor(args):
@@ -336,8 +405,9 @@ def main(argv=None):
                                                s.split(";")],
                    default=[(1, 1, 12), (2, 2, 24), (3, 3, 36)],
                    help="'core,ring,per_coil;...' in refinement order")
-    c.add_argument("--refinement", type=float, default=1.5,
-                   help="h ratio between the last two pairs of meshes")
+    c.add_argument("--start", type=Path, help="checkpoint.npz at the target, first mesh")
+    c.add_argument("--transfer", action="store_true",
+                   help="start each later mesh from the previous one's state")
     args = p.parse_args(argv)
     {"assembly": bench_assembly, "linear": bench_linear, "floor": bench_floor,
      "convergence": bench_convergence}[args.what](args)
