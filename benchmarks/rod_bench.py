@@ -1,9 +1,16 @@
 """Benchmark and studies of the Kirchhoff clamped rod (kirchhoff/rod.py).
 
     python benchmarks/rod_bench.py unwind [--epc 24] [--coils 9.5] [--z 0.82] [--out DIR]
+                                          [--breakdown]
         the paper's protocol, n0 → −n0, with the shared path follower: wall time, steps,
         Newton iterations, the events (n, M before/after: the jumps), and the biphasic
         model's boundaries beside them (the extra unwinding the finite rod needs).
+        --breakdown: where the wall time went (rod energy/gradient/Hessian, sparse
+        factorisations, eigenvalues, tangent splits, output), by timers around those
+        functions (no profiler overhead), with the load average.
+    python benchmarks/rod_bench.py calls [--coils 9.5] [--epcs 24 72] [--repeat 7]
+        time per call of energy, gradient and gradient+Hessian at a perturbed helix (best
+        of --repeat, each at a new x so that the rod's one-state cache cannot answer).
     python benchmarks/rod_bench.py convergence [--epcs 12 24 48 96]
         M and T at fixed states of the paper's protocol against elements per coil:
         relative differences to the finest and the observed order.
@@ -11,14 +18,20 @@
         a long rod: M, T and α in the mixed state against the biphasic model at the same z.
 
 Prints timings; asserts nothing (the physics checks are in tests/test_rod.py).
+On a loaded 2-core machine run it with OPENBLAS_NUM_THREADS=1: with OpenBLAS's default two
+threads the ARPACK eigenvalue estimates of the follower took 25 ms instead of 3–4 ms each
+(unwind at 24 el./coil: 12.9 s against 1.9 s; same results).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
 import tempfile
 import time
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +58,57 @@ def _biphasic(case):
     return biphasic, biphasic.BiphasicRod.from_case(case)
 
 
+@contextlib.contextmanager
+def _timed(totals):
+    """Timers around the functions the rod's path following spends its time in (patched
+    module attributes, restored on exit): totals[name] = [seconds, calls], exclusive (a
+    factorisation inside the eigenvalue estimate counts as a factorisation only)."""
+    import kirchhoff.rod_output as ro
+    import solver.newton as sn
+    import solver.stability as ss
+
+    children = []  # time spent in timed calls nested in the open ones
+
+    def wrap(owner, name, label):
+        inner = getattr(owner, name)
+
+        def timed(*a, **k):
+            children.append(0.0)
+            t0 = time.perf_counter()
+            try:
+                return inner(*a, **k)
+            finally:
+                elapsed = time.perf_counter() - t0
+                cell = totals[label]
+                cell[0] += elapsed - children.pop()
+                cell[1] += 1
+                if children:
+                    children[-1] += elapsed
+
+        return inner, timed
+
+    targets = [(KirchhoffRod, "energy", "rod energy"),
+               (KirchhoffRod, "gradient", "rod gradient"),
+               (KirchhoffRod, "hessian", "rod Hessian (+gradient)"),
+               (KirchhoffRod, "chirality", "rod chirality"),
+               (sn, "factorize", "factorisations"), (ss, "factorize", "factorisations"),
+               (ss, "lowest_eigenpairs", "eigenvalues (ARPACK, dense eigh)"),
+               (sn.FreeBlocks, "split", "FreeBlocks.split"),
+               (ro, "contact_gap", "output: contact_gap"),
+               (ro, "atomic_write_text", "output: files"), (ro, "write_pvd", "output: files"),
+               (ro.HistoryFile, "append", "output: files")]
+    saved = []
+    for owner, name, label in targets:
+        inner, timed = wrap(owner, name, label)
+        saved.append((owner, name, inner))
+        setattr(owner, name, timed)
+    try:
+        yield
+    finally:
+        for owner, name, inner in reversed(saved):
+            setattr(owner, name, inner)
+
+
 def unwind(args):
     from kirchhoff.rod_output import write_rod_results
 
@@ -56,13 +120,23 @@ def unwind(args):
         counts["steps"] += 1
         counts["iterations"] += rec.iterations
 
-    t0 = time.perf_counter()
-    write_rod_results(case, out, on_progress=progress)
-    wall = time.perf_counter() - t0
+    totals = defaultdict(lambda: [0.0, 0])
+    load0 = os.getloadavg()
+    with _timed(totals) if args.breakdown else contextlib.nullcontext():
+        t0 = time.perf_counter()
+        write_rod_results(case, out, on_progress=progress)
+        wall = time.perf_counter() - t0
+    load1 = os.getloadavg()
     rod = KirchhoffRod.from_case(case)
     print(f"paper protocol n0 = {args.coils} -> {-args.coils} at z/L = {args.z}, "
           f"{args.epc} el./coil ({rod.n_dofs} dofs): {wall:.1f} s, {counts['steps']} states, "
           f"{counts['iterations']} Newton iterations; results in {out}")
+    print(f"load average (1, 5, 15 min) before {_load(load0)}, after {_load(load1)}")
+    if args.breakdown:
+        for label, (sec, n) in sorted(totals.items(), key=lambda kv: -kv[1][0]):
+            print(f"  {label:36s} {sec:7.2f} s {n:6d} calls {1e3 * sec / max(n, 1):7.3f} ms")
+        rest = wall - sum(sec for sec, _ in totals.values())
+        print(f"  {'rest (follower, predictor, Python)':36s} {rest:7.2f} s")
     rows = _read_csv(out / "rod.csv")
     print("event        kind          n        M_before    M_after     T_before    T_after")
     marks = []
@@ -86,6 +160,33 @@ def unwind(args):
             ref = upper if n > 0 else lower
             print(f"  {event:12s} rod n = {n:8.4f}  biphasic n = {ref:8.4f}  "
                   f"extra unwinding {ref - n:+.4f} turns")
+
+
+def _load(values):
+    return ", ".join(f"{v:.2f}" for v in values)
+
+
+def calls(args):
+    """Per-call times of the rod's energy, gradient and gradient+Hessian."""
+    for epc in args.epcs:
+        rod = KirchhoffRod.from_case(_case(args.coils, epc, 0.82))
+        rng = np.random.default_rng(0)
+        x0 = rod.natural_state() + 0.01 * rng.standard_normal(rod.n_dofs)
+        states = [x0 + 1e-9 * k for k in range(2)]  # alternate: a new x at every call
+        inner = max(5, int(round(2000 / rod.n_dofs)))
+        out = {}
+        for name in ("energy", "gradient", "gradient_and_hessian"):
+            fn = getattr(rod, name)
+            best = math.inf
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                for k in range(inner):
+                    fn(states[k % 2])
+                best = min(best, (time.perf_counter() - t0) / inner)
+            out[name] = best
+        print(f"n0 = {args.coils}, {epc} el./coil ({rod.n_dofs} dofs): "
+              + ", ".join(f"{k} {1e3 * v:.3f} ms" for k, v in out.items())
+              + f"  (best of {args.repeat} x {inner}; load {_load(os.getloadavg())})")
 
 
 def _read_csv(path):
@@ -163,6 +264,11 @@ def main():
     u.add_argument("--coils", type=float, default=9.5)
     u.add_argument("--z", type=float, default=0.82)
     u.add_argument("--out")
+    u.add_argument("--breakdown", action="store_true")
+    k = sub.add_parser("calls")
+    k.add_argument("--coils", type=float, default=9.5)
+    k.add_argument("--epcs", type=int, nargs="+", default=[24, 72])
+    k.add_argument("--repeat", type=int, default=7)
     c = sub.add_parser("convergence")
     c.add_argument("--epcs", type=int, nargs="+", default=[12, 24, 48, 96])
     q = sub.add_parser("plateau")
@@ -172,7 +278,8 @@ def main():
     q.add_argument("--n-stop", type=float, default=0.0)
     q.add_argument("--out")
     args = p.parse_args()
-    {"unwind": unwind, "convergence": convergence, "plateau": plateau}[args.what](args)
+    {"unwind": unwind, "calls": calls, "convergence": convergence,
+     "plateau": plateau}[args.what](args)
 
 
 if __name__ == "__main__":

@@ -36,8 +36,14 @@ twist, l_i the Voronoi length, and κ̄_i, τ̄_i their values on the discrete n
 that E = 0 there exactly. The rod is inextensible in the limit K → ∞; K = stretch_factor·EA
 ([rod] stretch_factor, default 100: the loads are then within ~0.15% of the limit, which
 tests/test_rod.py checks; 1000 made Newton need 5–17 iterations per step instead of 3–9,
-its convergence region shrinking as the constraint stiffens). Gradient and Hessian come from
-the second-order forward differentiation of :mod:`kirchhoff.jet`, exact to rounding.
+its convergence region shrinking as the constraint stiffens). Gradient and Hessian are the
+exact chain rule of this energy written out in :mod:`kirchhoff.rod_derivatives`, vectorised
+over all stencils (dense (S, 8) and (S, 8, 8) arrays in the stencil variables, S = N − 1),
+then scattered into the fixed CSR pattern by precomputed sparse maps (one product for the
+gradient, one for the upper triangle of the Hessian, which is mirrored: H is exactly
+symmetric). They agree with central differences of the energy to rounding
+(tests/test_rod.py). The last evaluation is cached (as solver/hyperelastic.py's FERod
+does), so energy, gradient and Hessian at the same x share one evaluation of the terms.
 """
 
 from __future__ import annotations
@@ -49,15 +55,15 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from kirchhoff import jet
+from kirchhoff import rod_derivatives as rd
 from solver.model import Chirality, Loads
 
 __all__ = ["KirchhoffRod", "RodStiffness", "build_rod", "write_rod_results"]
 
 
 # ---------------------------------------------------------------------------- vector algebra
-# Vectors are 3-tuples of components, each an (N,) array or a Jet, so that one code path
-# serves energy, gradient and Hessian.
+# Vectors are 3-tuples of components, each an (N,) array (the energy's one code path; the
+# derivatives in kirchhoff/rod_derivatives.py reuse its intermediate arrays).
 
 
 def _dot(a, b):
@@ -90,13 +96,50 @@ def _reference_twist(t0, t1):
     signed solid angle of the geodesic triangle (e_z, t0, t1), tan(Ω/2) = det/(1 + Σ dots)."""
     det = t0[0] * t1[1] - t0[1] * t1[0]
     den = 1.0 + t0[2] + t1[2] + _dot(t0, t1)
-    return -2.0 * jet.atan2(det, den)
+    return -2.0 * np.arctan2(det, den)
 
 
 def _unit(e):
-    length = jet.sqrt(_dot(e, e))
+    length = np.sqrt(_dot(e, e))
     inv = 1.0 / length
     return _scale(e, inv), length
+
+
+def _edge_terms(e, th):
+    """Per-edge arrays of the energy: |e|, t = e/|e|, w = 1/(1 + t_z), the gauge frame
+    (a, b) of t, cos θ and sin θ (e a 3-tuple of (m,) arrays, th (m,))."""
+    t, length = _unit(e)
+    a, b = _gauge_frame(t)
+    return {"e": e, "length": length, "t": t, "w": 1.0 / (1.0 + t[2]), "a": a, "b": b,
+            "theta": th, "cos": np.cos(th), "sin": np.sin(th)}
+
+
+def _slice_terms(terms, sl):
+    return {k: tuple(c[sl] for c in v) if isinstance(v, tuple) else v[sl]
+            for k, v in terms.items()}
+
+
+def _node_terms(n0, n1):
+    """Per-node arrays from the edge terms n0, n1 of the edges before and after it:
+    kb, χ = 1 + t0·t1, p_j = a_j·kb, q_j = b_j·kb, the reference twist's D and Q, and the
+    strains κ1, κ2, τ (see node_strains)."""
+    t0, t1 = n0["t"], n1["t"]
+    dot = _dot(t0, t1)
+    chi = 1.0 + dot
+    kb = _scale(_cross(t0, t1), 2.0 / chi)
+    a0, b0, a1, b1 = n0["a"], n0["b"], n1["a"], n1["b"]
+    # kb in the reference frames first (these depend on the positions only), then turned
+    # by the twist angles: m1 = cos θ a + sin θ b, m2 = −sin θ a + cos θ b
+    p0, q0, p1, q1 = _dot(a0, kb), _dot(b0, kb), _dot(a1, kb), _dot(b1, kb)
+    c0, s0, c1, s1 = n0["cos"], n0["sin"], n1["cos"], n1["sin"]
+    kappa1 = 0.5 * ((c0 * q0 - s0 * p0) + (c1 * q1 - s1 * p1))
+    kappa2 = -0.5 * ((c0 * p0 + s0 * q0) + (c1 * p1 + s1 * q1))
+    # reference twist (_reference_twist, its D and Q kept for the derivatives)
+    det = t0[0] * t1[1] - t0[1] * t1[0]
+    den = 1.0 + t0[2] + t1[2] + dot
+    tau = n1["theta"] - n0["theta"] + -2.0 * np.arctan2(det, den)
+    return {"dot": dot, "chi": chi, "kb": kb, "p": (p0, p1), "q": (q0, q1), "det": det,
+            "den": den, "strains": (kappa1, kappa2, tau)}
 
 
 def node_strains(e0, e1, th0, th1):
@@ -106,20 +149,7 @@ def node_strains(e0, e1, th0, th1):
     (dimensionless) strains: κ = 2 t0×t1/(1 + t0·t1) in the mean material frame of the two
     edges, τ = θ1 − θ0 + reference twist.
     """
-    t0, _ = _unit(e0)
-    t1, _ = _unit(e1)
-    kb = _scale(_cross(t0, t1), 2.0 / (1.0 + _dot(t0, t1)))
-    a0, b0 = _gauge_frame(t0)
-    a1, b1 = _gauge_frame(t1)
-    # kb in the reference frames first (these depend on the positions only), then turned
-    # by the twist angles: m1 = cos θ a + sin θ b, m2 = −sin θ a + cos θ b
-    p0, q0, p1, q1 = _dot(a0, kb), _dot(b0, kb), _dot(a1, kb), _dot(b1, kb)
-    c0, s0 = jet.cos(th0), jet.sin(th0)
-    c1, s1 = jet.cos(th1), jet.sin(th1)
-    kappa1 = 0.5 * ((c0 * q0 - s0 * p0) + (c1 * q1 - s1 * p1))
-    kappa2 = -0.5 * ((c0 * p0 + s0 * q0) + (c1 * p1 + s1 * q1))
-    tau = th1 - th0 + _reference_twist(t0, t1)
-    return kappa1, kappa2, tau
+    return _node_terms(_edge_terms(e0, th0), _edge_terms(e1, th1))["strains"]
 
 
 # ---------------------------------------------------------------------------- the model
@@ -152,7 +182,33 @@ for _k in range(3):
     _J_BEND[_k, _k], _J_BEND[_k, 4 + _k] = -1.0, 1.0
     _J_BEND[3 + _k, 4 + _k], _J_BEND[3 + _k, 8 + _k] = -1.0, 1.0
 _J_BEND[6, 3] = _J_BEND[7, 7] = 1.0
-_J_STRETCH = np.hstack([-np.eye(3), np.eye(3)])
+
+
+def _scatter_map(jac, dofs, n_dofs):
+    """Sparse (n_dofs, m·k): local gradients (m, k) in the k stencil variables → the
+    global gradient, g[dofs[s, c]] += Σ_a jac[a, c] g_loc[s, a]."""
+    m, k = dofs.shape[0], jac.shape[0]
+    a, c = np.nonzero(jac)
+    rows = dofs[:, c].ravel()
+    cols = (k * np.arange(m)[:, None] + a).ravel()
+    vals = np.tile(jac[a, c], m)
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n_dofs, m * k))
+
+
+def _scatter_map_2(jac, positions, n_rows):
+    """Sparse (n_rows, m·k²): local Hessians (m, k, k) → entries of H at the positions
+    (m, n_loc, n_loc) of the local dofs' pairs (−1: not computed),
+    H[c, d] += Σ_ab jac[a, c] h[a, b] jac[b, d]."""
+    m, k = positions.shape[0], jac.shape[0]
+    a, c = np.nonzero(jac)
+    v = jac[a, c]
+    ia, ib = np.meshgrid(np.arange(a.size), np.arange(a.size), indexing="ij")
+    ia, ib = ia.ravel(), ib.ravel()
+    rows = positions[:, c[ia], c[ib]].ravel()
+    cols = (k * k * np.arange(m)[:, None] + k * a[ia] + a[ib]).ravel()
+    vals = np.tile(v[ia] * v[ib], m)
+    keep = rows >= 0
+    return sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n_rows, m * k * k))
 
 
 class KirchhoffRod:
@@ -224,7 +280,9 @@ class KirchhoffRod:
         return x
 
     def _build_pattern(self):
-        """Fixed sparsity pattern: the COO entries of all stencils mapped once to CSR."""
+        """Fixed sparsity pattern: the COO entries of all stencils mapped once to CSR, and
+        the linear maps from the stencils' local derivatives to the global gradient and
+        to the CSR data (sparse matrices: one product each, no loop, no einsum)."""
         n = self.n_edges
         bend = 4 * np.arange(n - 1)[:, None] + np.arange(11)  # (N−1, 11)
         stretch = np.concatenate([self._pos[:-1], self._pos[1:]], axis=1)  # (N, 6)
@@ -232,12 +290,27 @@ class KirchhoffRod:
                                np.repeat(stretch, 6, axis=1).ravel()])
         cols = np.concatenate([np.tile(bend, (1, 11)).ravel(), np.tile(stretch, (1, 6)).ravel()])
         key = rows.astype(np.int64) * self.n_dofs + cols
-        uniq, self._coo_to_csr = np.unique(key, return_inverse=True)
+        uniq, coo_to_csr = np.unique(key, return_inverse=True)
         r, c = np.divmod(uniq, self.n_dofs)
         self._csr_indptr = np.searchsorted(r, np.arange(self.n_dofs + 1)).astype(np.int32)
         self._csr_indices = c.astype(np.int32)
-        self._n_bend_entries = bend.shape[0] * 121
-        self._bend_dofs, self._stretch_dofs = bend, stretch
+        n_bend = bend.shape[0] * 121
+        # the stretching stencil of edge j lies inside the bending stencil of node j + 1
+        # (as its e0; the last edge as e1 of the last node): its local derivatives are
+        # added there, and one map serves both. The map to the CSR data computes the
+        # entries (i, j ≥ i) only and mirrors them, so H is exactly symmetric.
+        upper = r <= c
+        up_index = np.cumsum(upper) - 1
+        transpose = np.searchsorted(uniq, c * self.n_dofs + r)
+        self._csr_from_upper = up_index[np.where(upper, np.arange(uniq.size), transpose)]
+        positions = coo_to_csr[:n_bend].reshape(-1, 11, 11)
+        positions = np.where(upper[positions], up_index[positions], -1)
+        self._grad_map = _scatter_map(_J_BEND, bend, self.n_dofs)
+        self._hess_map = _scatter_map_2(_J_BEND, positions, int(upper.sum()))
+        stiff = np.array([self.stiffness.bending, self.stiffness.bending,
+                          self.stiffness.twisting])
+        self._strain_stiffness = stiff[None, :] / self.voronoi_lengths[:, None]  # (N−1, 3)
+        self._cache = None
 
     # -- helpers on states
     def _stencil_arrays(self, x):
@@ -268,70 +341,101 @@ class KirchhoffRod:
         k1, k2, tw = node_strains(*self._stencil_arrays(x))
         return np.column_stack([k1, k2, tw]) / self.voronoi_lengths[:, None]
 
-    def _admissible(self, x) -> bool:
-        e = np.diff(x[self._pos], axis=0)
-        length = np.linalg.norm(e, axis=1)
-        if not np.all(np.isfinite(x)) or np.any(length <= 1e-9 * self.rest_lengths):
+    def _admissible(self, x, terms) -> bool:
+        if not np.all(np.isfinite(x)) or np.any(terms["length"] <= 1e-9 * self.rest_lengths):
             return False
-        t = e / length[:, None]
         # gauge singularity at t = −e_z; curvature binormal singular at a hairpin t0 = −t1
-        return bool(np.all(t[:, 2] > -1 + 1e-6)
-                    and np.all(np.einsum("ij,ij->i", t[:-1], t[1:]) > -1 + 1e-6))
+        return bool(np.all(terms["t"][2] > -1 + 1e-6) and np.all(terms["dot"] > -1 + 1e-6))
 
     # -- energy and derivatives
-    def _energy_terms(self, x, order):
-        """Per-stencil energies: bending+twisting (N−1,) and stretching (N,), as plain
-        arrays (order 0) or jets in the stencil variables (order 1, 2)."""
-        b, c, k = self.stiffness.bending, self.stiffness.twisting, self.stiffness.stretching
-        e0, e1, th0, th1 = self._stencil_arrays(x)
+    def _evaluate(self, x, level):
+        """The shared terms of x, with the gradient (level 1) and the Hessian (level 2)
+        added as asked; the last x is cached, so energy, gradient and Hessian at one x
+        cost one evaluation of the terms."""
+        x = np.asarray(x, dtype=float)
+        ev = self._cache
+        if ev is None or not np.array_equal(x, ev["x"]):
+            ev = self._cache = self._terms(x)
+        if level >= 1 and "gradient" not in ev:
+            self._add_gradient(ev)
+        if level >= 2 and "hessian_data" not in ev:
+            self._add_hessian(ev)
+        return ev
+
+    def _terms(self, x):
+        """Per-edge and per-node arrays of x and the stencils' energies, plain arrays."""
         edges = np.diff(x[self._pos], axis=0)
-        if order:
-            q = np.column_stack([*e0, *e1, th0, th1])
-            v = jet.seed(q, order)
-            e0, e1, th0, th1 = tuple(v[0:3]), tuple(v[3:6]), v[6], v[7]
-            edges = tuple(jet.seed(edges, order))
-        else:
-            edges = tuple(edges.T)
-        k1, k2, tw = node_strains(e0, e1, th0, th1)
+        th = x[self._theta]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            terms = _edge_terms(tuple(edges.T), th)
+            nodes = _node_terms(_slice_terms(terms, slice(None, -1)),
+                                _slice_terms(terms, slice(1, None)))
+        terms.update(nodes)
+        b, c, k = self.stiffness.bending, self.stiffness.twisting, self.stiffness.stretching
+        k1, k2, tw = nodes["strains"]
         bar = self.natural_strains
         d1, d2, dt = k1 - bar[:, 0], k2 - bar[:, 1], tw - bar[:, 2]
         lv = self.voronoi_lengths
         e_bt = (d1 * d1 + d2 * d2) * (0.5 * b / lv) + dt * dt * (0.5 * c / lv)
-        stretch = jet.sqrt(_dot(edges, edges)) - self.rest_lengths
+        stretch = terms["length"] - self.rest_lengths
         e_st = stretch * stretch * (0.5 * k / self.rest_lengths)
-        return e_bt, e_st
+        admissible = self._admissible(x, terms)
+        return {"x": x.copy(), "terms": terms, "deviation": np.column_stack([d1, d2, dt]),
+                "energy": float(e_bt.sum() + e_st.sum()) if admissible else math.inf}
+
+    def _add_gradient(self, ev):
+        t = ev["terms"]
+        edge = np.stack([*t["t"], *t["a"], *t["b"], t["w"], t["length"], t["cos"], t["sin"]],
+                        axis=1)  # rd.EDGE_COLUMNS
+        node = np.stack([*t["kb"], t["chi"], *t["p"], *t["q"], t["det"], t["den"]],
+                        axis=1)  # rd.NODE_COLUMNS
+        lam = self._strain_stiffness * ev["deviation"]  # dE_i/d(κ1, κ2, τ)
+        g_loc, shared = rd.bend_twist_gradient(edge, node, lam)
+        tangents = edge[:, 0:3]
+        g_st = rd.stretch_gradient(tangents, t["length"], self.rest_lengths,
+                                   self.stiffness.stretching)
+        g_loc[:, 0:3] += g_st[:-1]  # edge j: e0 of node j + 1 (see _build_pattern)
+        g_loc[-1, 3:6] += g_st[-1]
+        ev["gradient"] = self._grad_map @ g_loc.ravel()
+        ev["shared"] = (shared, lam, tangents)
+
+    def _add_hessian(self, ev):
+        shared, lam, t = ev["shared"]
+        h_loc = rd.bend_twist_hessian(shared, lam, self._strain_stiffness)
+        h_st = rd.stretch_hessian(t, ev["terms"]["length"], self.rest_lengths,
+                                  self.stiffness.stretching)
+        h_loc[:, 0:3, 0:3] += h_st[:-1]
+        h_loc[-1, 3:6, 3:6] += h_st[-1]
+        ev["hessian_data"] = (self._hess_map @ h_loc.ravel())[self._csr_from_upper]
+
+    def _hessian_matrix(self, ev) -> sp.csr_matrix:
+        return sp.csr_matrix((ev["hessian_data"].copy(), self._csr_indices, self._csr_indptr),
+                             shape=(self.n_dofs, self.n_dofs))
 
     def energy(self, x: np.ndarray) -> float:
         """Stored energy, N·mm (inf where x is inadmissible, see _admissible)."""
-        if not self._admissible(x):
-            return math.inf
-        e_bt, e_st = self._energy_terms(x, 0)
-        return float(e_bt.sum() + e_st.sum())
-
-    def _scatter_gradient(self, e_bt, e_st):
-        g = np.zeros(self.n_dofs)
-        np.add.at(g, self._bend_dofs, e_bt.full(8)[0] @ _J_BEND)
-        np.add.at(g, self._stretch_dofs, e_st.full(3)[0] @ _J_STRETCH)
-        return g
+        return self._evaluate(x, 0)["energy"]
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """dE/dx, (n_dofs,), N (positions) and N·mm (angles)."""
-        return self._scatter_gradient(*self._energy_terms(x, 1))
+        return self._evaluate(x, 1)["gradient"].copy()
 
     def gradient_and_hessian(self, x: np.ndarray):
-        e_bt, e_st = self._energy_terms(x, 2)
-        g = self._scatter_gradient(e_bt, e_st)
-        hb = np.einsum("ai,nab,bj->nij", _J_BEND, e_bt.full(8)[1], _J_BEND, optimize=True)
-        hs = np.einsum("ai,nab,bj->nij", _J_STRETCH, e_st.full(3)[1], _J_STRETCH, optimize=True)
-        data = np.bincount(self._coo_to_csr, np.concatenate([hb.ravel(), hs.ravel()]),
-                           minlength=self._csr_indices.size)
-        h = sp.csr_matrix((data, self._csr_indices, self._csr_indptr),
-                          shape=(self.n_dofs, self.n_dofs))
-        return g, h
+        ev = self._evaluate(x, 2)
+        return ev["gradient"].copy(), self._hessian_matrix(ev)
 
     def hessian(self, x: np.ndarray) -> sp.csr_matrix:
         """d²E/dx², symmetric CSR with a fixed pattern, N/mm (mixed units for angles)."""
-        return self.gradient_and_hessian(x)[1]
+        return self._hessian_matrix(self._evaluate(x, 2))
+
+    def energy_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        ev = self._evaluate(x, 1)
+        return ev["energy"], ev["gradient"].copy()
+
+    def energy_gradient_hessian(self, x: np.ndarray):
+        """Energy, gradient and Hessian from one evaluation."""
+        ev = self._evaluate(x, 2)
+        return ev["energy"], ev["gradient"].copy(), self._hessian_matrix(ev)
 
     # -- clamps and loads
     def natural_state(self) -> np.ndarray:

@@ -99,6 +99,90 @@ def test_gradient_and_hessian_match_finite_differences():
     assert abs(h - h.T).max() <= 1e-12 * np.abs(h.toarray()).max()
 
 
+def _deformed_helices(rod):
+    """Two states far from the natural one, both admissible: a helix stretched 1.5×, its
+    radius changed along the rod, turned by 3 coils plus 40 rad of twist offset (large
+    θ), with noise; and a perversion-like state (the y coordinate × tanh: the handedness
+    flips in the middle, large curvature and reference twist there), turned by 2 coils."""
+    x0 = rod.natural_state()
+    pos, th = rod._pos, rod._theta
+    p = x0[pos]
+    s = np.linspace(0.0, 1.0, len(p))
+    rng = np.random.default_rng(7)
+    a = x0.copy()
+    a[pos] = np.column_stack([p[:, 0] * (1 + 0.2 * s), p[:, 1] * (1 - 0.1 * s), 1.5 * p[:, 2]])
+    a[th] += 2 * math.pi * 3.0 * np.linspace(0, 1, len(th)) + 40.0
+    a += 0.02 * rng.standard_normal(rod.n_dofs)
+    b = x0.copy()
+    b[pos] = np.column_stack([p[:, 0], p[:, 1] * np.tanh(4 * (2 * s - 1)), 1.3 * p[:, 2]])
+    b[th] += 2 * math.pi * 2.0 * np.linspace(0, 1, len(th))
+    b += 0.01 * rng.standard_normal(rod.n_dofs)
+    return a, b
+
+
+def test_vectorised_derivatives_match_finite_differences_on_deformed_helices():
+    """The chain-rule gradient and Hessian (kirchhoff/rod_derivatives.py) against central
+    differences of the energy and of the gradient, entry by entry, on two deformed
+    helical states. stretch_factor = 1 (the smallest allowed) so that the stretching
+    terms (K = 100 EA by default: 100× the others) do not hide a bending or twisting
+    error under a tolerance relative to max |H|.
+
+    Step 1e-5 (mm, rad): truncation ~h² × third derivatives ~ 1e-10 relative, round-off
+    eps·|E|/h ~ 5e-10 (E ~ 20 N·mm). Measured: gradient error 1.5e-10·max|g|, Hessian
+    error 6e-9 of |H_ij| + 1e-3·max|H| (the floor keeps the zero and tiny entries, where
+    the FD noise is absolute, out of a relative test). Tolerances 1e-7 and 1e-6 leave a
+    margin of ~200×; a wrong term is wrong by O(1) of itself, far above them."""
+    rod = _short_helix(epc=8, coils=2.0, stretch_factor=1.0)
+    eye, step = np.eye(rod.n_dofs), 1e-5
+    for x in _deformed_helices(rod):
+        assert math.isfinite(rod.energy(x))
+        g, h = rod.gradient_and_hessian(x)
+        hd = h.toarray()
+        g_fd = np.array([(rod.energy(x + step * e) - rod.energy(x - step * e)) / (2 * step)
+                         for e in eye])
+        h_fd = np.array([(rod.gradient(x + step * e) - rod.gradient(x - step * e))
+                         / (2 * step) for e in eye])
+        assert np.abs(g_fd - g).max() <= 1e-7 * np.abs(g).max()
+        floor = 1e-3 * np.abs(hd).max()
+        assert np.max(np.abs(h_fd - hd) / (np.abs(hd) + floor)) <= 1e-6
+        # exactly symmetric (the upper triangle is computed and mirrored), fixed pattern
+        assert abs(h - h.T).max() == 0.0
+        assert np.array_equal(h.indices, rod.hessian(rod.natural_state()).indices)
+
+
+def test_one_state_cache_is_consistent():
+    """energy/gradient/hessian are cached on the last x: a new x, an x changed in place
+    and the returned arrays changed by the caller must not give stale values."""
+    rod = _short_helix(epc=6, coils=1.5)
+    rng = np.random.default_rng(4)
+    x1 = rod.natural_state() + 0.05 * rng.standard_normal(rod.n_dofs)
+    x2 = x1 + 0.01 * rng.standard_normal(rod.n_dofs)
+
+    def fresh(x):
+        r = _short_helix(epc=6, coils=1.5)
+        g, h = r.gradient_and_hessian(x)
+        return r.energy(x), g, h.toarray()
+
+    e1, g1, h1 = fresh(x1)
+    e2, g2, h2 = fresh(x2)
+    assert rod.energy(x1) == e1
+    g = rod.gradient(x1)
+    g[:] = 0.0  # the caller's copy: the cache keeps its own
+    np.testing.assert_array_equal(rod.gradient(x1), g1)
+    np.testing.assert_array_equal(rod.hessian(x1).toarray(), h1)
+    assert rod.energy(x2) == e2
+    np.testing.assert_array_equal(rod.gradient(x1), g1)
+    y = x1.copy()
+    rod.gradient(y)
+    y[:] = x2  # changed in place after the call
+    np.testing.assert_array_equal(rod.gradient(y), g2)
+    np.testing.assert_array_equal(rod.hessian(y).toarray(), h2)
+    e, g, h = rod.energy_gradient_hessian(x1)
+    assert e == e1
+    np.testing.assert_array_equal(g, g1)
+    np.testing.assert_array_equal(h.toarray(), h1)
+
+
 def _transport(t0, t1, v):
     axis, c = np.cross(t0, t1), t0 @ t1
     return v * c + np.cross(axis, v) + (axis @ v) / (1 + c) * axis
