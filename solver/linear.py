@@ -11,10 +11,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 METHODS = ("auto", "superlu", "pardiso")
+
+#: 'auto' factorises a matrix whose nonzeros lie within this many diagonals of the main
+#: one with LAPACK's banded LU instead of SuperLU: the Kirchhoff rod's interleaved dofs
+#: give a tangent of half-bandwidth 10, on which dgbtrf took 0.25–0.3 ms against
+#: 1.2–1.9 ms for SuperLU (919 dofs, 9.5-coil rod); the FE rod's tangent is far wider.
+BANDED_LIMIT = 32
 
 
 @dataclass
@@ -44,10 +51,46 @@ def resolve_method(method: str) -> str:
     return method
 
 
+def half_bandwidths(a: sp.csr_matrix) -> tuple[int, int]:
+    """(kl, ku): the number of sub- and super-diagonals holding the nonzeros of ``a``."""
+    rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+    offset = a.indices - rows
+    if offset.size == 0:
+        return 0, 0
+    return int(max(-offset.min(), 0)), int(max(offset.max(), 0))
+
+
+def _banded(a: sp.csr_matrix, kl: int, ku: int) -> Factor:
+    """LU with partial pivoting of a banded matrix (LAPACK dgbtrf/dgbtrs)."""
+    n = a.shape[0]
+    coo = a.tocoo()
+    ab = np.zeros((2 * kl + ku + 1, n))
+    np.add.at(ab, (kl + ku + coo.row - coo.col, coo.col), coo.data)
+    lu, piv, info = lapack.dgbtrf(ab, kl, ku)
+    if info > 0:
+        raise RuntimeError("Factor is exactly singular")
+    if info < 0:
+        raise ValueError(f"dgbtrf: illegal argument {-info}")
+
+    def solve(b: np.ndarray) -> np.ndarray:
+        x, info_s = lapack.dgbtrs(lu, kl, ku, np.asarray(b, dtype=float), piv)
+        if info_s != 0:
+            raise ValueError(f"dgbtrs: illegal argument {-info_s}")
+        return x
+
+    return Factor("banded", solve, a.shape)
+
+
 def factorize(matrix: sp.spmatrix, method: str = "auto") -> Factor:
-    """Factorise ``matrix`` (square, sparse) with the named direct solver."""
+    """Factorise ``matrix`` (square, sparse) with the named direct solver; 'auto' is
+    SuperLU, or LAPACK's banded LU when the matrix is banded (BANDED_LIMIT)."""
+    auto = method == "auto"
     method = resolve_method(method)
     a = sp.csr_matrix(matrix)
+    if auto:
+        kl, ku = half_bandwidths(a)
+        if max(kl, ku) <= BANDED_LIMIT and a.shape[0] > 4 * (kl + ku + 1):
+            return _banded(a, kl, ku)
     if method == "pardiso":
         import os
 

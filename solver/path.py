@@ -49,7 +49,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from solver.model import Loads
-from solver.newton import FreeBlocks, NewtonControls, NewtonResult, newton_solve, set_clamps
+from solver.newton import (
+    FreeBlocks,
+    NewtonControls,
+    NewtonResult,
+    minimize_energy,
+    newton_solve,
+    set_clamps,
+)
 from solver.stability import Linearisation, classify_event, linearise, snap_to_stable
 
 __all__ = [
@@ -99,6 +106,10 @@ class PathControls:
     segment_max_steps                   per segment of the path, its largest step
                                         (replacing max_step there); () for max_step
                                         everywhere.
+    descent_corrector                   when Newton fails on a step, the energy descent
+                                        (solver.newton.minimize_energy) gets this many
+                                        iterations from the same predictor before the
+                                        step is cut; 0: cut at once (see _correct).
     newton                              nonlinear solver settings.
     """
 
@@ -118,6 +129,7 @@ class PathControls:
     jump_tolerance: float = 0.2
     release_tolerance: float = 1e-9
     segment_max_steps: tuple = ()
+    descent_corrector: int = 30
     newton: NewtonControls = field(
         default_factory=lambda: NewtonControls(stall_iterations=STALL_ITERATIONS))
 
@@ -134,6 +146,8 @@ class PathControls:
                 f"predictor '{self.predictor}': allowed 'quadratic', 'linear', 'none'")
         if self.n_scale <= 0 or self.z_scale <= 0:
             raise ValueError("n_scale and z_scale must be > 0")
+        if self.descent_corrector < 0:
+            raise ValueError(f"descent_corrector must be >= 0, got {self.descent_corrector}")
         if any(not cap >= self.min_step for cap in self.segment_max_steps):
             raise ValueError(f"segment_max_steps must be >= min_step, got "
                              f"{self.segment_max_steps}")
@@ -485,7 +499,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         step_len = remaining if landing else h_try
         n_new, z_new = segments.point(stage, arc_new)
         y = _predict(model, state, stage, arc_new, n_new, z_new, segments, controls, blocks)
-        res = newton_solve(model, y, controls.newton, linear_solver, blocks)
+        res = _correct(model, y, controls, linear_solver, blocks, _soft(state.lin))
         newton_iterations += res.iterations
         failure, lin_new = "newton", None
         if res.converged and _jumped(state, res, blocks, controls):
@@ -532,6 +546,44 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                 n_new, z_new, stage, result)
 
 
+#: a state whose lowest eigenvalue is below this fraction of the next has a soft mode
+SOFT_RATIO = 1e-2
+
+
+def _soft(lin: Linearisation | None) -> bool:
+    """Is the lowest mode of the state soft: 0 < λ1 < SOFT_RATIO·λ2?"""
+    if lin is None or lin.eigenvalues.size < 2:
+        return False
+    lam1, lam2 = float(lin.eigenvalues[0]), float(lin.eigenvalues[1])
+    return 0.0 < lam1 < SOFT_RATIO * lam2
+
+
+def _correct(model, y, controls: PathControls, linear_solver, blocks,
+             soft: bool = True) -> NewtonResult:
+    """Newton from the predictor y; if it fails, the Levenberg–Marquardt descent of the
+    energy from the same y, with ``controls.descent_corrector`` iterations.
+
+    Why: on the plateau of the mixed state the perversion's translation is a mode of
+    λ ~ 1e-8 N/mm (measured on the ci rod at n ≈ 0), and a predictor's error along it
+    turns into a Newton step ~ r/λ far outside the quadratic region, which the line
+    search's 10 halvings cannot shorten enough: Newton stalled at ‖g_f‖ ~ 1e-4 N and
+    the steps were cut to 1e-4 (a few thousand steps per turn). The descent bounds that
+    step by its trust region. What it finds is a local minimum: the caller's energy
+    balance test (_jumped) and stability test still decide whether it is on the branch.
+    Only from a state with a ``soft`` mode (_soft): elsewhere a failed Newton means a
+    step too long, which a cut fixes for less (on the 9.5-coil Kirchhoff rod's unwinding
+    the descent everywhere made 7 110 iterations of 5 721). The iterations reported are
+    those of both solvers."""
+    res = newton_solve(model, y, controls.newton, linear_solver, blocks)
+    if (res.converged or not soft or controls.descent_corrector == 0
+            or res.reason in ("inadmissible", "nan")):
+        return res
+    budget = replace(controls.newton, descent_iterations=controls.descent_corrector)
+    alt = minimize_energy(model, y, budget, linear_solver, blocks)
+    alt.iterations += res.iterations
+    return alt if alt.converged else replace(res, iterations=alt.iterations)
+
+
 def _jumped(state: _State, res: NewtonResult, blocks: FreeBlocks,
             controls: PathControls) -> bool:
     """Did Newton leave the branch? Along a branch dE = g_c·dx_c (the reactions' work),
@@ -570,7 +622,12 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         lin_from, e_from = state.lin, state.energy
         n_from, z_from = state.n, state.z
         g_from = state.gradient
-    outcome = snap_to_stable(model, x_from, lin_from.mode, lin_from.min_eigenvalue, blocks,
+    # past a fold the last stable state, with the clamps moved on, is out of equilibrium
+    # by a resolvable force and the descent starts from it; only an unstable start (a
+    # bifurcation) needs the relaxation along its critical mode, which at a fold of the
+    # ci rod's plateau cost ~85 s (3 constrained families) to find the same branch again
+    mode = lin_from.mode if kind == "bifurcation" or not lin_from.stable else None
+    outcome = snap_to_stable(model, x_from, mode, lin_from.min_eigenvalue, blocks,
                              controls.newton, amplitude, linear_solver)
     if outcome is None:
         return None

@@ -385,7 +385,7 @@ def test_failing_newton_cuts_and_fast_newton_grows():
     m = Chain(m=6, length=10.0, k=[1, 3, 1, 2, 5, 1], c=[1, 0.5, 2, 1, 1, 0.3])
     controls = PathControls(initial_step=0.1, min_step=1e-4, max_step=0.4, growth=1.5,
                             cut=0.5, fast_iterations=2, z_scale=10.0, predictor="linear",
-                            newton=NewtonControls(max_iterations=3))
+                            descent_corrector=0, newton=NewtonControls(max_iterations=3))
     path = [(1.0, 10.0), (1.0, 0.5), (3.0, 0.5)]
     result, recs = _run(m, path, controls)
     assert result.completed
@@ -613,3 +613,60 @@ def test_controls_and_waypoints_from_case():
     wp = waypoints_from_case(case)
     assert wp[0] == (9.5, pytest.approx(g.z0))
     assert wp[1] == (9.5, pytest.approx(0.82 * g.length)) and wp[2][0] == -9.5
+
+
+class SoftQuartic:
+    """A free dof q on an almost flat well and a stiff free dof p, both driven by the
+    clamped dof w = n: E = ½ ε q² + ¼ q⁴ − q·w + ½ (p − w)² + ½ w², equilibrium
+    ε q + q³ = w, p = w. At q = 0 the tangent along q is ε (1e-10): Newton's first step
+    w/ε lands 1e8 too far, as along the perversion's translation mode of the 3D rod's
+    mixed state; the stiff p sets the scale of the descent's trust region, as the
+    stiff modes of the rod do."""
+
+    n_dofs = 3
+    clamped = np.array([2])
+
+    def __init__(self, eps=1e-10):
+        self.eps = eps
+
+    def natural_state(self):
+        return np.zeros(3)
+
+    def clamp_values(self, n, z):
+        return np.array([n])
+
+    def energy(self, x):
+        q, p, w = x
+        return float(0.5 * self.eps * q * q + 0.25 * q**4 - q * w + 0.5 * (p - w) ** 2
+                     + 0.5 * w * w)
+
+    def gradient(self, x):
+        q, p, w = x
+        return np.array([self.eps * q + q**3 - w, p - w, 2 * w - q - p])
+
+    def hessian(self, x):
+        q = x[0]
+        return sp.csr_matrix(np.array([[self.eps + 3 * q * q, 0.0, -1.0],
+                                       [0.0, 1.0, -1.0], [-1.0, -1.0, 2.0]]))
+
+    def loads(self, x, g):
+        return Loads(float(g[2]) / (2 * math.pi), 0.0, 0.0, 0.0)
+
+    def chirality(self, x):
+        return _chir(1.0)
+
+
+def test_descent_corrector_finishes_where_newton_overshoots_a_soft_mode():
+    from solver.path import _correct
+
+    m = SoftQuartic()
+    y = np.array([0.0, 0.0, 1e-3])  # the old state, the clamp moved: predictor 'none'
+    blocks = FreeBlocks(m.n_dofs, m.clamped)
+    plain = _correct(m, y, PathControls(descent_corrector=0), "superlu", blocks)
+    assert not plain.converged  # 10 halvings leave a step ~1e4× too long
+    res = _correct(m, y, PathControls(), "superlu", blocks)
+    assert res.converged and res.iterations <= PathControls().descent_corrector + 20
+    q = res.x[0]
+    # the root of q³ + ε q = 1e-3 is 0.1 to 1e-8: Newton's residual test (1e-8 of the
+    # reaction scale) leaves |Δq| ~ 1e-9
+    assert abs(q - 0.1) < 1e-6 and abs(res.x[1] - 1e-3) < 1e-9 and res.x[2] == 1e-3
