@@ -62,6 +62,8 @@ class NewtonControls:
     descent_iterations  iteration budget of :func:`minimize_energy` (a snap can travel far:
                       the injection of the 3D ci rod took 1 727 iterations; 1 000, the
                       earlier budget, stopped it unconverged).
+    chord_steps       :func:`minimize_energy` takes up to this many extra descent steps
+                      with each factorisation (see _chord_steps); 0: one per step.
     stall_iterations  :func:`newton_solve` gives up ('diverging') after this many
                       iterations in a row that did not halve the residual, while it is
                       > 1e4× the tolerance; 0 never. For a path follower, whose cut step
@@ -76,6 +78,7 @@ class NewtonControls:
     max_backtracks: int = 10
     descent_iterations: int = 5000
     stall_iterations: int = 0
+    chord_steps: int = 4
 
 
 @dataclass
@@ -445,6 +448,7 @@ def minimize_energy(
                 if not np.all(np.isfinite(g)):
                     return NewtonResult(x, False, iterations, "nan", residuals, scale, e, g)
                 h_ff = None  # new point, new tangent
+                x, e, g = _chord_steps(model, x, e, g, f, factor, controls)
         if trace is not None:
             trace.append((tau, accepted, rho, e, r))
         good = good + 1 if accepted and rho > 0.75 else 0
@@ -464,6 +468,31 @@ def minimize_energy(
         if not accepted:
             # the residual of the unchanged iterate is not a new measurement
             residuals.pop()
+
+
+def _chord_steps(model, x, e, g, f, factor, controls: NewtonControls):
+    """Up to ``controls.chord_steps`` further steps p = −(H_ff + τI)⁻¹ g_f with the
+    factorisation of the step just accepted, each kept only if it descends (Armijo on
+    the energy). In the long valleys of a snap the tangent changes slowly while every
+    factorisation costs ~10 energy evaluations: measured on the ci rod's injection
+    descent, 1 397 factorisations and 1 325 such steps took 340 s against 1 734
+    factorisations and 604 s, to the same minimum (E = 2.6965454 N·mm)."""
+    for _ in range(controls.chord_steps):
+        p = -np.asarray(factor.solve(g[f]), dtype=float)
+        slope = float(g[f] @ p)
+        if not (np.all(np.isfinite(p)) and slope < 0):
+            break
+        y = x.copy()
+        y[f] += p
+        ey = _finite_energy(model, y)
+        if not (math.isfinite(ey) and ey <= e + controls.armijo * slope
+                and e - ey > _energy_noise(e)):
+            break
+        gy = np.asarray(model.gradient(y), dtype=float)
+        if not np.all(np.isfinite(gy)):
+            break
+        x, e, g = y, ey, gy
+    return x, e, g
 
 
 @dataclass
