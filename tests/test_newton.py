@@ -223,3 +223,19 @@ def test_stall_limit_gives_up_on_slow_newton():
     assert not res.converged and res.reason == "diverging"
     r = res.residuals
     assert len(r) >= 4 and all(b > 0.5 * a for a, b in zip(r[-4:-1], r[-3:], strict=True))
+
+
+def test_chord_steps_reach_the_same_minimum_with_fewer_factorisations():
+    """The same descent off the column's saddle with one factorisation per step and with
+    up to four chord steps per factorisation: the minimum is the same (1e-9 rad, the
+    tolerance above), and the chord steps never need more factorisations."""
+    m = Column()
+    _, keff, theta, _ = column_exact(m)
+    w = 0.5
+    start = np.array([1e-3, keff * w / m.kc, w])
+    shift = 2 * abs(4 * m.kr - 2 * m.l * keff * w)
+    runs = {k: minimize_energy(m, start, NewtonControls(tolerance=1e-12, chord_steps=k),
+                               "superlu", shift=shift) for k in (0, 4)}
+    for res in runs.values():
+        assert res.converged and res.x[0] == pytest.approx(theta(w), abs=1e-9)
+    assert runs[4].iterations <= runs[0].iterations
