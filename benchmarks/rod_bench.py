@@ -254,6 +254,38 @@ def plateau(args):
               f"({float(r['torque']) / b.torque - 1:+.2%})  T rod {float(r['tension']):.5f} "
               f"bi {b.tension:.5f} ({float(r['tension']) / b.tension - 1:+.2%})  "
               f"alpha rod {float(r['alpha']):.4f} bi {b.alpha:.4f}")
+    _plateau_means(mixed, bp, brod)
+
+
+def _plateau_means(mixed, bp, brod):
+    """The plateau's M and T averaged over whole turns of the interior (one turn kept off
+    each end of the mixed range: the snaps' neighbourhoods), which removes the
+    once-per-turn oscillation, against the biphasic model's; and max |Δα| there."""
+    n = np.array([float(r["n"]) for r in mixed])
+    if n.size < 3 or n.max() - n.min() < 3.0:
+        return
+    hi = n.max() - 1.0
+    turns = math.floor(hi - (n.min() + 1.0))
+    lo = hi - turns
+    keep = [r for r, v in zip(mixed, n, strict=True) if lo <= v <= hi]
+    nn = np.array([float(r["n"]) for r in keep])
+    order = np.argsort(nn)
+    nn = nn[order]
+    rod = {k: np.array([float(keep[i][k]) for i in order]) for k in ("torque", "tension", "alpha")}
+    bi = [bp.equilibrium(brod, v, float(keep[i]["z"])) for v, i in zip(nn, order, strict=True)]
+    ref = {"torque": np.array([b.torque for b in bi]), "tension": np.array([b.tension for b in bi]),
+           "alpha": np.array([b.alpha for b in bi])}
+    span = nn[-1] - nn[0]
+
+    def mean(v):
+        return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(nn)) / span)
+
+    print(f"interior n in [{nn[0]:.3f}, {nn[-1]:.3f}] ({turns} whole turns, {nn.size} states):")
+    for k, name in (("torque", "M"), ("tension", "T")):
+        a, b = mean(rod[k]), mean(ref[k])
+        print(f"  mean {name}: rod {a:.5f}, biphasic {b:.5f} ({a / b - 1:+.2%}); rod's "
+              f"range {rod[k].min():.5f} … {rod[k].max():.5f}")
+    print(f"  max |alpha rod − alpha biphasic| {np.abs(rod['alpha'] - ref['alpha']).max():.4f}")
 
 
 def main():
