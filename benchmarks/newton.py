@@ -301,22 +301,33 @@ def bench_convergence(args):
         print(f"  core {spec.core_divisions} ring {spec.ring_divisions} per-coil "
               f"{spec.elements_per_coil:3d} ({dofs:7d} dofs): M {m / finest[2] - 1:+.3%}, "
               f"T {tt / finest[3] - 1:+.3%}")
-    if len(rows) >= 3:
-        _observed_order(rows[-3:])
+    for k in range(len(rows) - 2):  # every run of three meshes of one family
+        if _family(rows[k:k + 3]):
+            _observed_order(rows[k:k + 3])
+
+
+def _family(rows) -> bool:
+    """Three meshes refined along the rod only (same section, growing per-coil count), or
+    uniformly (every division scaled by one factor), each finer than the last: h ∝
+    1/elements_per_coil in both."""
+    e = [r[0].elements_per_coil for r in rows]
+    if not e[0] < e[1] < e[2]:
+        return False
+    same_section = {(r[0].core_divisions, r[0].ring_divisions) for r in rows}
+    ratios = np.array([(r[0].core_divisions / r[0].elements_per_coil,
+                        r[0].ring_divisions / r[0].elements_per_coil) for r in rows])
+    return len(same_section) == 1 or bool(np.allclose(ratios, ratios[0]))
 
 
 def _observed_order(rows):
-    """Observed order p of M and T over three meshes of one uniform refinement family
-    (every division scaled by the same factor, h ∝ 1/elements_per_coil): the root of
-    (f1 − f2)/(f2 − f3) = (h1^p − h2^p)/(h2^p − h3^p), and the Richardson estimate."""
+    """Observed order p of M and T over three meshes of one refinement family (_family):
+    the root of (f1 − f2)/(f2 − f3) = (h1^p − h2^p)/(h2^p − h3^p), h = 1/per-coil, and
+    the Richardson estimate."""
     from scipy.optimize import brentq
 
     h = np.array([1.0 / r[0].elements_per_coil for r in rows])
-    ratios = np.array([(r[0].core_divisions / r[0].elements_per_coil,
-                        r[0].ring_divisions / r[0].elements_per_coil) for r in rows])
-    if not np.allclose(ratios, ratios[0]):
-        print("the last three meshes are not one uniform refinement family: no order")
-        return
+    print(f"meshes core {rows[0][0].core_divisions}…{rows[2][0].core_divisions}, ring "
+          f"{rows[0][0].ring_divisions}…{rows[2][0].ring_divisions}:")
     for k, name in ((2, "M"), (3, "T")):
         f1, f2, f3 = (r[k] for r in rows)
         if not ((f2 - f1) * (f3 - f2) > 0 and abs(f3 - f2) > 0):
@@ -403,11 +414,12 @@ def main(argv=None):
     c.add_argument("--predictor", default="quadratic", help="solver.path predictor")
     c.add_argument("--meshes", type=lambda s: [tuple(map(int, m.split(","))) for m in
                                                s.split(";")],
-                   default=[(1, 1, 12), (2, 2, 24), (3, 3, 36)],
+                   default=[(1, 1, 8), (1, 1, 12), (1, 1, 24), (2, 1, 24), (2, 2, 24),
+                            (3, 2, 24), (3, 2, 36)],
                    help="'core,ring,per_coil;...' in refinement order")
     c.add_argument("--start", type=Path, help="checkpoint.npz at the target, first mesh")
     c.add_argument("--transfer", action="store_true",
-                   help="start each later mesh from the previous one's state")
+                   help="start each later mesh from the finest state so far")
     args = p.parse_args(argv)
     {"assembly": bench_assembly, "linear": bench_linear, "floor": bench_floor,
      "convergence": bench_convergence}[args.what](args)
