@@ -245,8 +245,9 @@ def _solve_from(rod, x0, target, args):
 def bench_convergence(args):
     """M and T at (n0, z/L) on a list of meshes. The first mesh is solved by the path
     follower (or starts from ``--start``, a checkpoint.npz at the target on that mesh);
-    with ``--transfer`` each later mesh starts Newton at the target from the finest
-    solved mesh's state carried over by mesh.transfer (in the rod's (s, u, v) coordinates),
+    with ``--transfer`` each later mesh starts Newton at the target from a solved
+    mesh's state carried over by mesh.transfer (the finest with the same elements per
+    coil, else the finest) (in the rod's (s, u, v) coordinates),
     and falls back to the path when Newton fails. A transferred start finds the same
     equilibrium branch as the path: the stretched (+) helix has no other stable state
     nearby, and the loads of the mesh where both were run are printed for comparison."""
@@ -259,7 +260,7 @@ def bench_convergence(args):
     specs = [MeshSpec(core_divisions=c, ring_divisions=r, elements_per_coil=e)
              for c, r, e in args.meshes]
     rows = []
-    previous = None  # (mesh, displacement (N, 3)) of the finest mesh solved so far
+    solved = {}  # per elements_per_coil: (mesh, displacement (N, 3)) of the finest solved
     for k, spec in enumerate(specs):
         t = time.perf_counter()
         mesh = build_rod_mesh(g, spec)
@@ -270,14 +271,20 @@ def bench_convergence(args):
             if x0.size != rod.n_dofs:
                 raise SystemExit(f"--start has {x0.size} dofs, the first mesh {rod.n_dofs}")
             x, how = _solve_from(rod, x0, target, args)
-        elif previous is not None and args.transfer:
-            x0 = transfer_nodal_field(previous[0], previous[1], mesh).ravel()
+        elif solved and args.transfer:
+            # the source: the finest solved mesh with the target's axial spacing if there
+            # is one (a coarser spacing along the rod left Newton on 3·3·24 stalled at
+            # 80 N from the 2·2·16 state), else the finest solved mesh
+            same = solved.get(spec.elements_per_coil)
+            source = same or max(solved.values(), key=lambda s: s[0].n_nodes)
+            x0 = transfer_nodal_field(source[0], source[1], mesh).ravel()
             x, how = _solve_from(rod, x0, target, args)
         if x is None:
             x, how = _solve_by_path(rod, g, target, args)
         dt = time.perf_counter() - t
-        if previous is None or mesh.n_nodes > previous[0].n_nodes:
-            previous = (mesh, x.reshape(-1, 3))  # transfer from the finest so far
+        solved[spec.elements_per_coil] = max(
+            solved.get(spec.elements_per_coil, (mesh, x.reshape(-1, 3))),
+            (mesh, x.reshape(-1, 3)), key=lambda s: s[0].n_nodes)
         loads = rod.loads(x, rod.gradient(x))
         tr = clamp_traction_loads(rod, x)
         rows.append((spec, rod.n_dofs, loads.torque, loads.tension))
