@@ -106,7 +106,8 @@ class PathControls:
     segment_max_steps                   per segment of the path, its largest step
                                         (replacing max_step there); () for max_step
                                         everywhere.
-    descent_corrector                   when Newton fails on a step, the energy descent
+    descent_corrector                   when Newton fails on a step from a state with a
+                                        soft mode, the energy descent
                                         (solver.newton.minimize_energy) gets this many
                                         iterations from the same predictor before the
                                         step is cut; 0: cut at once (see _correct).
@@ -571,9 +572,10 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     step by its trust region. What it finds is a local minimum: the caller's energy
     balance test (_jumped) and stability test still decide whether it is on the branch.
     Only from a state with a ``soft`` mode (_soft): elsewhere a failed Newton means a
-    step too long, which a cut fixes for less (on the 9.5-coil Kirchhoff rod's unwinding
-    the descent everywhere made 7 110 iterations of 5 721). The iterations reported are
-    those of both solvers."""
+    step too long, which a cut fixes for less. (On the 9.5-coil Kirchhoff rod's
+    unwinding, whose plateau states are soft too, the gate saves little: 6 369 Newton
+    iterations with the corrector off, 7 110 with it everywhere, 7 004 gated.) The
+    iterations reported are those of both solvers."""
     res = newton_solve(model, y, controls.newton, linear_solver, blocks)
     if (res.converged or not soft or controls.descent_corrector == 0
             or res.reason in ("inadmissible", "nan")):
