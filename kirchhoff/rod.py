@@ -91,11 +91,16 @@ def _gauge_frame(t):
     return a, b
 
 
+def _reference_twist_parts(t0, t1, dot):
+    """(D, Q) of the reference twist −2 atan2(D, Q), given dot = t0·t1 (the derivatives
+    of kirchhoff/rod_derivatives.py need D and Q themselves)."""
+    return t0[0] * t1[1] - t0[1] * t1[0], 1.0 + t0[2] + t1[2] + dot
+
+
 def _reference_twist(t0, t1):
     """Twist, rad, of a(t1) relative to a(t0) parallel-transported from t0 to t1: minus the
     signed solid angle of the geodesic triangle (e_z, t0, t1), tan(Ω/2) = det/(1 + Σ dots)."""
-    det = t0[0] * t1[1] - t0[1] * t1[0]
-    den = 1.0 + t0[2] + t1[2] + _dot(t0, t1)
+    det, den = _reference_twist_parts(t0, t1, _dot(t0, t1))
     return -2.0 * np.arctan2(det, den)
 
 
@@ -135,8 +140,7 @@ def _node_terms(n0, n1):
     kappa1 = 0.5 * ((c0 * q0 - s0 * p0) + (c1 * q1 - s1 * p1))
     kappa2 = -0.5 * ((c0 * p0 + s0 * q0) + (c1 * p1 + s1 * q1))
     # reference twist (_reference_twist, its D and Q kept for the derivatives)
-    det = t0[0] * t1[1] - t0[1] * t1[0]
-    den = 1.0 + t0[2] + t1[2] + dot
+    det, den = _reference_twist_parts(t0, t1, dot)
     tau = n1["theta"] - n0["theta"] + -2.0 * np.arctan2(det, den)
     return {"dot": dot, "chi": chi, "kb": kb, "p": (p0, p1), "q": (q0, q1), "det": det,
             "den": den, "strains": (kappa1, kappa2, tau)}
