@@ -474,9 +474,11 @@ def _chord_steps(model, x, e, g, f, factor, controls: NewtonControls):
     """Up to ``controls.chord_steps`` further steps p = −(H_ff + τI)⁻¹ g_f with the
     factorisation of the step just accepted, each kept only if it descends (Armijo on
     the energy). In the long valleys of a snap the tangent changes slowly while every
-    factorisation costs ~10 energy evaluations: measured on the ci rod's injection
-    descent, 1 397 factorisations and 1 325 such steps took 340 s against 1 734
-    factorisations and 604 s, to the same minimum (E = 2.6965454 N·mm)."""
+    factorisation costs ~10 energy evaluations. Measured side by side on the ci rod's
+    injection descent, to the same minimum (E = 2.6965454 N·mm): 1 475 factorisations
+    and 1 545 such steps in 404 s, against 1 734 factorisations in 431 s (the chord
+    steps' gradients eat most of the saving); on the 9.5-coil Kirchhoff rod's unwinding
+    5 794 Newton iterations instead of 7 004."""
     for _ in range(controls.chord_steps):
         p = -np.asarray(factor.solve(g[f]), dtype=float)
         slope = float(g[f] @ p)
