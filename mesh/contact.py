@@ -108,18 +108,24 @@ def contact_gap(centerline: np.ndarray, s: np.ndarray, thickness: float,
     rod (module docstring), minus d. NaN when there is no such pair (a straight or
     nearly straight rod: no two stretches approach each other).
 
-    Cost: the m × m distances, in blocks of rows (m ≈ 500 on the paper's default mesh:
-    about a millisecond).
+    Cost: the m × m squared distances, in blocks of rows (m = 685 on the Kirchhoff rod at
+    72 elements per coil: 14–16 ms against 79 ms as norms of the differences, best of
+    20, measured side by side at load 3).
     """
     c = np.asarray(centerline, dtype=float)
     s = np.asarray(s, dtype=float)
     if exclude is None:
         exclude = default_exclusion(thickness)
     m = c.shape[0]
+    # squared distances from |a|² + |b|² − 2a·b (one matmul per block, see Cost), about
+    # the centroid, so that the cancellation error stays ~1e-16·(rod size)², far below
+    # any gap of interest
+    c = c - c.mean(axis=0) if m else c
+    sq = np.einsum("ij,ij->i", c, c)
     closest_any, closest_local = math.inf, math.inf
     for start in range(0, m, _ROWS):
         rows = slice(start, min(start + _ROWS, m))
-        d = np.linalg.norm(c[rows, None, :] - c[None, :, :], axis=-1)  # (r, m)
+        d = np.maximum(sq[rows, None] + sq[None, :] - 2.0 * (c[rows] @ c.T), 0.0)  # (r, m)
         far = np.abs(s[rows, None] - s[None, :]) > exclude
         if far.any():
             closest_any = min(closest_any, float(d[far].min()))
@@ -129,5 +135,6 @@ def contact_gap(centerline: np.ndarray, s: np.ndarray, thickness: float,
         local = (d <= pad[:, :-2]) & (d <= pad[:, 2:]) & far
         if local.any():
             closest_local = min(closest_local, float(d[local].min()))
+    closest_any, closest_local = math.sqrt(closest_any), math.sqrt(closest_local)
     closest = closest_any if closest_any < thickness else closest_local
     return closest - float(thickness) if math.isfinite(closest) else math.nan

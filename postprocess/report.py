@@ -161,6 +161,9 @@ def _img(path: Path, alt: str, width: str = "100%") -> str:
 def _fmt(v, digits: int = 4) -> str:
     if v is None:
         return "—"
+    if isinstance(v, dict):  # event counts
+        return html.escape(" / ".join(str(v.get(k, 0)) for k in ("injection", "absorption"))
+                           + f" / {sum(c for k, c in v.items() if k not in ('injection', 'absorption'))}")
     if isinstance(v, float):
         if not math.isfinite(v):
             return "—"
@@ -197,6 +200,13 @@ def _comparison_rows(summary: dict) -> list[list]:
         ("absorption winding n/n0", ("absorption", "n_over_n0")),
         ("torque jump at absorption (N·mm)", ("absorption", "torque_jump")),
         ("tension at n = 0 (N)", ("tension_at_n0",)),
+        ("oscillation of M on the plateau: period (turns)", ("oscillation", "period")),
+        ("oscillation of M on the plateau: amplitude (N·mm)", ("oscillation", "amplitude")),
+        ("perversion position s/L, first mixed state", ("perversion_travel", "start")),
+        ("perversion position s/L, last mixed state", ("perversion_travel", "end")),
+        ("perversion's largest step back (s/L; 0: monotonic)",
+         ("perversion_travel", "backtrack")),
+        ("injections / absorptions / other snaps", ("events",)),
     ]
     return [[html.escape(label)] + [_fmt(get(k, *path)) for k, _ in keys]
             for label, path in quantities], [name for _, name in keys]

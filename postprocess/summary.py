@@ -9,6 +9,11 @@ postprocess.tables) along the unwinding at the final height z of the protocol:
   it, M(after) − M(before) (N·mm; for the biphasic model M is continuous at its phase
   boundaries, so its jump is 0 by construction and is reported as such);
 - tension at n = 0 (N);
+- the once-per-turn oscillation of M(n) on the plateau: period (turns) and amplitude
+  (N·mm) of the best-fitting sinusoid over the mixed rows, after a linear trend;
+- the perversion's travel: its position s/L at the first and last mixed rows, and how
+  far it ever moved against its net direction (0 for a monotonic travel);
+- the number of events of each kind along the unwinding;
 - eq. (6): M_plateau ≈ −B Γ z z0 sqrt(1 − (z0/L)²) / (R0 L²), signed by the chirality.
 
 The mixed state is, per model: ``state == 'mixed'`` (biphasic and rod tables), or for
@@ -26,6 +31,8 @@ import numpy as np
 
 __all__ = [
     "eq6_plateau_torque",
+    "torque_oscillation",
+    "perversion_travel",
     "model_summary",
     "case_summary",
     "traction_check",
@@ -112,6 +119,64 @@ def _none_if_nan(v):
     return None if not math.isfinite(v) else v
 
 
+def torque_oscillation(n: np.ndarray, torque: np.ndarray,
+                       periods: tuple[float, float] = (0.25, 4.0)) -> dict | None:
+    """Period (turns) and amplitude (N·mm) of the oscillation of M(n) on a plateau.
+
+    M is fitted by least squares with c0 + c1 n + a cos(2πn/P) + b sin(2πn/P) for each P
+    on a grid in ``periods`` (refined around the best); the period is the P of the
+    smallest residual and the amplitude sqrt(a² + b²). A fit, not an FFT, because the
+    path follower's steps in n are unequal. None when the rows span less than two of
+    the longest periods tried that fit in them, or fewer than 8 rows."""
+    n = np.asarray(n, dtype=float)
+    m = np.asarray(torque, dtype=float)
+    ok = np.isfinite(n) & np.isfinite(m)
+    n, m = n[ok], m[ok]
+    span = float(n.max() - n.min()) if n.size else 0.0
+    hi = min(periods[1], span / 2.0)
+    if n.size < 8 or hi <= periods[0]:
+        return None
+
+    def fit(period: float):
+        w = 2.0 * np.pi / period
+        a = np.column_stack([np.ones_like(n), n, np.cos(w * n), np.sin(w * n)])
+        c, *_ = np.linalg.lstsq(a, m, rcond=None)
+        return float(np.sum((a @ c - m) ** 2)), c
+
+    grid = np.geomspace(periods[0], hi, 400)
+    res = np.array([fit(p)[0] for p in grid])
+    k = int(np.argmin(res))
+    fine = np.linspace(grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)], 201)
+    period = float(fine[int(np.argmin([fit(p)[0] for p in fine]))])
+    rss, c = fit(period)
+    trend = np.column_stack([np.ones_like(n), n])
+    rss_trend = float(np.sum((trend @ np.linalg.lstsq(trend, m, rcond=None)[0] - m) ** 2))
+    return {"period": period, "amplitude": float(np.hypot(c[2], c[3])),
+            "explained": 1.0 - rss / rss_trend if rss_trend > 0 else 0.0, "rows": int(n.size)}
+
+
+def perversion_travel(positions: np.ndarray) -> dict | None:
+    """The perversion's travel over the mixed rows, positions s/L in path order (NaN
+    where there was none). backtrack: the largest distance (s/L) it ever moved back
+    against its net direction from the furthest point reached (0: monotonic)."""
+    p = np.asarray(positions, dtype=float)
+    p = p[np.isfinite(p)]
+    if p.size < 2:
+        return None
+    sign = 1.0 if p[-1] >= p[0] else -1.0
+    ahead = np.maximum.accumulate(sign * p)
+    return {"start": float(p[0]), "end": float(p[-1]),
+            "backtrack": float(np.max(ahead - sign * p)), "rows": int(p.size)}
+
+
+def _event_counts(table: dict, rows: np.ndarray) -> dict:
+    ev = table.get("event")
+    if ev is None:
+        return {}
+    kinds = [str(ev[i]) for i in rows if isinstance(ev[i], str) and ev[i]]
+    return {k: kinds.count(k) for k in sorted(set(kinds))}
+
+
 def model_summary(table: dict | None, z_final: float, n0: float,
                   continuous: bool = False) -> dict | None:
     """The comparison quantities of one model's table along the unwinding at z_final.
@@ -139,6 +204,12 @@ def model_summary(table: dict | None, z_final: float, n0: float,
         "tension_at_n0": _none_if_nan(_at_n(table, rows, "tension", 0.0)),
         "injection": _snap(table, rows, "injection", continuous),
         "absorption": _snap(table, rows, "absorption", continuous),
+        "events": _event_counts(table, rows),
+        "oscillation": (torque_oscillation(np.asarray(table["n"], dtype=float)[rows][mixed],
+                                           torque[mixed]) if mixed.sum() else None),
+        "perversion_travel": (perversion_travel(
+            np.asarray(table["perversion"], dtype=float)[rows][mixed])
+            if "perversion" in table and mixed.any() else None),
     }
     for key in ("injection", "absorption"):
         n = out[key]["n"]

@@ -39,3 +39,17 @@ def test_singular_banded_matrix_raises_like_superlu():
     for method in ("auto", "superlu"):
         with pytest.raises(RuntimeError):
             factorize(a.tocsr(), method)
+
+
+def test_banded_lu_sums_duplicate_entries_of_a_non_canonical_matrix():
+    """A COO-built matrix can hold one entry twice (assembly does); the banded path
+    must sum them, as SuperLU does, and leave the caller's matrix untouched."""
+    a = _banded_matrix()
+    twice = np.repeat(np.arange(a.nnz), 2)  # every stored entry split in two halves
+    dup = sp.csr_matrix((0.5 * a.data[twice], a.indices[twice], 2 * a.indptr), shape=a.shape)
+    assert dup.nnz == 2 * a.nnz and not dup.has_canonical_format
+    b = np.random.default_rng(4).standard_normal(300)
+    nnz = dup.nnz
+    x = factorize(dup, "auto").solve(b)
+    assert dup.nnz == nnz
+    assert np.abs(a @ x - b).max() < 1e-12

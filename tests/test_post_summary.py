@@ -96,3 +96,46 @@ def test_an_empty_event_column_reads_as_text_not_nan(tmp_path):
     table = read_table(f)
     assert [bool(e) for e in table["event"]] == [False, False]
     assert table["torque"].dtype == float
+
+
+def test_torque_oscillation_recovers_period_and_amplitude_from_unequal_steps():
+    """M = trend + 0.003 sin(2π n / 1.0 + 0.4) + noise on unequal, shuffled-spacing n:
+    the fit must find the period to 0.5 % and the amplitude to 3 % (the noise, 2e-4
+    N·mm rms against 3e-3, bounds what any estimator can do with 150 rows)."""
+    from postprocess.summary import torque_oscillation
+
+    rng = np.random.default_rng(3)
+    n = np.sort(rng.uniform(-4.0, 4.0, 150))[::-1]
+    m = -0.05 + 0.001 * n + 0.003 * np.sin(2 * np.pi * n + 0.4) + 2e-4 * rng.standard_normal(n.size)
+    osc = torque_oscillation(n, m)
+    assert osc["period"] == pytest.approx(1.0, rel=5e-3)
+    assert osc["amplitude"] == pytest.approx(0.003, rel=3e-2)
+    assert osc["explained"] > 0.9
+    # a pure trend has no oscillation to speak of; too short a span gives None
+    flat = torque_oscillation(n, -0.05 + 0.001 * n + 2e-4 * rng.standard_normal(n.size))
+    assert flat["amplitude"] < 1e-4 and flat["explained"] < 0.2
+    assert torque_oscillation(n[:5], m[:5]) is None
+    assert torque_oscillation(np.linspace(0, 0.4, 20), np.zeros(20)) is None
+
+
+def test_perversion_travel_measures_backtracking():
+    from postprocess.summary import perversion_travel
+
+    forward = perversion_travel(np.array([np.nan, 0.95, 0.8, 0.6, 0.3, 0.05]))
+    assert forward == {"start": 0.95, "end": 0.05, "backtrack": 0.0, "rows": 5}
+    back = perversion_travel(np.array([0.1, 0.3, 0.25, 0.5, 0.9]))
+    assert back["backtrack"] == pytest.approx(0.05)
+    assert perversion_travel(np.array([np.nan, 0.4])) is None
+
+
+def test_model_summary_counts_events_and_measures_the_plateau():
+    t, i_inj, i_abs = _unwinding_table(True)
+    mixed = t["state"] == "mixed"
+    t["torque"] = np.where(mixed, -0.05 + 0.002 * np.cos(2 * np.pi * t["n"]), t["torque"])
+    t["perversion"] = np.where(mixed, (t["n"] + 6.0) / 11.0, np.nan)  # 1 → 0 as n falls
+    s = model_summary(t, 100.0, 9.5)
+    assert s["events"] == {"absorption": 1, "injection": 1}
+    assert s["oscillation"]["period"] == pytest.approx(1.0, rel=1e-3)
+    assert s["oscillation"]["amplitude"] == pytest.approx(0.002, rel=1e-2)
+    assert s["perversion_travel"]["backtrack"] == 0.0
+    assert s["perversion_travel"]["start"] == pytest.approx(1.0, abs=1e-9)
