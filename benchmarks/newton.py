@@ -4,6 +4,11 @@
     python benchmarks/newton.py linear        # one factorise+solve per sparse solver
     python benchmarks/newton.py floor         # Newton's residual floor at K = 5000 μ
     python benchmarks/newton.py convergence   # M, T at (n0, 0.82 L) on 3+ meshes
+    python benchmarks/newton.py creep CASE_DIR CHECKPOINT [--angle 1e-3] [--modes 4]
+        Newton from a converged state of a run whose free nodes are turned rigidly about
+        the helix axis by --angle rad (clamps kept): the residual per iteration, each
+        step's components along the lowest eigenvectors of H_ff at the state, and the
+        rest, with the exact tangent throughout.
 
 All on the paper's rod (helixfem.case.default_case()) at the MeshSpec defaults unless
 stated. Wall-clock figures depend on the load of the (shared) machine: the load
@@ -405,6 +410,69 @@ def bench_floor(args):
               + f"; max reaction {reaction:.2e} N")
 
 
+def bench_creep(args):
+    """Why Newton needs ~10 iterations per step on the unwinding (issue 5, 6 notes)."""
+    import scipy.sparse.linalg as spla
+
+    import solver.newton as newton
+    from helixfem.case import load_case
+    from solver.newton import FreeBlocks, NewtonControls, newton_solve
+    from solver.output import read_checkpoint
+    from solver.run import load_or_build_mesh
+
+    case = load_case(args.case / "case.toml")
+
+    class _Dir:  # load_or_build_mesh only needs .mesh
+        mesh = args.case / "mesh"
+
+    rod = FERod(load_or_build_mesh(case, _Dir, print), case.geometry, case.material,
+                case.solver.quadrature_order)
+    rod.tangent = "exact"
+    x = read_checkpoint(args.checkpoint)["x"]
+    blocks = FreeBlocks(rod.n_dofs, rod.clamped)
+    f = blocks.free
+    h_ff, _ = blocks.split(rod.hessian(x))
+    lu = spla.splu(h_ff.tocsc())
+    mu, v = spla.eigsh(spla.LinearOperator(h_ff.shape, matvec=lu.solve), k=args.modes,
+                       which="LM")
+    lam = 1.0 / mu
+    order = np.argsort(lam)
+    lam, v = lam[order], v[:, order]
+    diag = h_ff.diagonal()
+    print(f"{rod.n_dofs} dofs; lowest eigenvalues of H_ff (N/mm): "
+          + " ".join(f"{e:.3e}" for e in lam)
+          + f"; mean diagonal {diag.mean():.3e}; {_load()}")
+    p = rod.positions(x)
+    c, s_ = np.cos(args.angle), np.sin(args.angle)
+    q = p.copy()
+    q[:, 0], q[:, 1] = c * p[:, 0] - s_ * p[:, 1], s_ * p[:, 0] + c * p[:, 1]
+    y0 = (q - rod.reference).ravel()
+    y0[rod.clamped] = x[rod.clamped]
+    err = (y0 - x)[f]
+    print("start error along the modes (mm): " + " ".join(f"{a:+.4f}" for a in v.T @ err)
+          + f", rest {np.linalg.norm(err - v @ (v.T @ err)):.4f}")
+    steps = []
+    line_search = newton._line_search
+
+    def recording(model, x_, e, g, p_, f_, controls):
+        steps.append(p_.copy())
+        return line_search(model, x_, e, g, p_, f_, controls)
+
+    newton._line_search = recording
+    try:
+        res = newton_solve(rod, y0, NewtonControls(tolerance=1e-11), "superlu", blocks)
+    finally:
+        newton._line_search = line_search
+    print(f"Newton, exact tangent: {res.reason}, {res.iterations} iterations, "
+          f"{res.backtracks} halvings")
+    print("  it  |g_f|/reaction   step along the modes (mm)          rest (mm)")
+    for k, step in enumerate(steps):
+        comp = v.T @ step
+        print(f"  {k:2d}  {res.residuals[k] / res.reaction:9.2e}     "
+              + " ".join(f"{a:+.4f}" for a in comp)
+              + f"   {np.linalg.norm(step - v @ comp):.3e}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="what", required=True)
@@ -427,9 +495,14 @@ def main(argv=None):
     c.add_argument("--start", type=Path, help="checkpoint.npz at the target, first mesh")
     c.add_argument("--transfer", action="store_true",
                    help="start each later mesh from the finest state so far")
+    cr = sub.add_parser("creep")
+    cr.add_argument("case", type=Path)
+    cr.add_argument("checkpoint", type=Path)
+    cr.add_argument("--angle", type=float, default=1e-3, help="rad")
+    cr.add_argument("--modes", type=int, default=4)
     args = p.parse_args(argv)
     {"assembly": bench_assembly, "linear": bench_linear, "floor": bench_floor,
-     "convergence": bench_convergence}[args.what](args)
+     "convergence": bench_convergence, "creep": bench_creep}[args.what](args)
 
 
 if __name__ == "__main__":
