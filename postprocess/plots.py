@@ -15,6 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .summary import unwinding_rows  # noqa: E402
+
 STYLE = {
     "fe": dict(color="C3", lw=1.6, label="3D FE (neo-Hookean solid)"),
     "rod": dict(color="C0", lw=1.2, label="Kirchhoff clamped rod"),
@@ -32,12 +34,6 @@ def _save(fig, axes, path: Path) -> Path:
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path
-
-
-def unwinding_rows(table: dict, z_final: float, rtol: float = 1e-6) -> np.ndarray:
-    """Indices of the rows at the final height (the unwinding stage of the protocol)."""
-    z = table["z"]
-    return np.flatnonzero(np.abs(z - z_final) <= rtol * max(abs(z_final), 1.0))
 
 
 def _model_rows(tables: dict, z_final: float, column: str):
@@ -110,8 +106,10 @@ def plot_chirality(case, tables: dict, out: Path) -> Path:
         if "perversion" in t and np.isfinite(t["perversion"][rows]).any():
             ax_s.plot(t["n"][rows], t["perversion"][rows], ".", ms=3,
                       color=STYLE[key]["color"], label=STYLE[key]["label"])
-    ax_a.set_title(f"Handedness along the unwinding at z/L = {z_final / g.length:.3g}: α and "
-                   "the perversion (first one when there are several)", fontsize=10)
+    ax_a.set_title(f"Handedness along the unwinding at z/L = {z_final / g.length:.3g}: α(n) and "
+                   "the perversion's position\n(the first one when there are several; the "
+                   "clamps' boundary layers keep the natural winding, so α > 0 in (−))",
+                   fontsize=9)
     ax_a.set_ylabel("α (fraction with natural handedness)")
     ax_a.set_ylim(-0.05, 1.05)
     fe = tables.get("fe")

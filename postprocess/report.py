@@ -161,9 +161,10 @@ def _img(path: Path, alt: str, width: str = "100%") -> str:
 def _fmt(v, digits: int = 4) -> str:
     if v is None:
         return "—"
-    if isinstance(v, dict):  # event counts
-        return html.escape(" / ".join(str(v.get(k, 0)) for k in ("injection", "absorption"))
-                           + f" / {sum(c for k, c in v.items() if k not in ('injection', 'absorption'))}")
+    if isinstance(v, dict):  # event counts: injections / absorptions / other snaps
+        named = ("injection", "absorption")
+        other = sum(c for k, c in v.items() if k not in named)
+        return html.escape(" / ".join(str(v.get(k, 0)) for k in named) + f" / {other}")
     if isinstance(v, float):
         if not math.isfinite(v):
             return "—"

@@ -205,8 +205,10 @@ def model_summary(table: dict | None, z_final: float, n0: float,
         "injection": _snap(table, rows, "injection", continuous),
         "absorption": _snap(table, rows, "absorption", continuous),
         "events": _event_counts(table, rows),
+        # the biphasic model is an infinite rod: its plateau has no once-per-turn term
         "oscillation": (torque_oscillation(np.asarray(table["n"], dtype=float)[rows][mixed],
-                                           torque[mixed]) if mixed.sum() else None),
+                                           torque[mixed])
+                        if mixed.any() and not continuous else None),
         "perversion_travel": (perversion_travel(
             np.asarray(table["perversion"], dtype=float)[rows][mixed])
             if "perversion" in table and mixed.any() else None),

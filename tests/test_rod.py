@@ -338,3 +338,66 @@ def test_write_rod_results_with_the_shared_follower(tmp_path):
     assert {"radius", "handedness", "arclength"} <= names
     # 16 elements: the two clamped sections and the 16 nodes between them (h/2 inside)
     assert int(piece.get("NumberOfPoints")) == 2 * 8 + 2
+
+
+def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
+    """The paper's protocol on a 6-coil rod (the paper's section, pitch and z/L = 0.82;
+    16 elements per coil): the whole sequence the FE run must show, on the rod model.
+
+    Measured (2026-12-12): injection at n = 2.788 with a jump of M of +0.0914 N·mm,
+    absorption at n = −2.039 with +0.0007 N·mm; the perversion from s/L = 0.73 to 0.17,
+    never back; plateau mean −0.05455 N·mm against the biphasic −0.05326 at n = 0
+    (2.4 %: 6 coils leave boundary layers of ~0.4 coil at each clamp); the M(n)
+    oscillation's fitted period 1.005 turns; energy balance per snap-free segment ≤ 1.1e-4.
+    """
+    from kirchhoff.biphasic import BiphasicRod, equilibrium
+    from kirchhoff.rod import write_rod_results
+    from postprocess.summary import model_summary
+    from postprocess.tables import read_table
+
+    case = case_from_dict({
+        "geometry": {"coils": 6.0}, "rod": {"elements_per_coil": 16},
+        "protocol": {"z_over_L": 0.82, "max_step": 0.02}, "output": {"vtu_every": 1000},
+    })
+    write_rod_results(case, tmp_path)
+    t = read_table(tmp_path / "rod.csv")
+    z = 0.82 * case.geometry.length
+    rows = np.flatnonzero(np.abs(t["z"] - z) <= 1e-9 * z)
+    s = model_summary(t, z, case.geometry.coils)
+
+    # (+) → (+/−) → (−), each once, with one injection and one absorption between them
+    states = [str(v) for v in t["state"][rows]]
+    runs = [v for i, v in enumerate(states) if i == 0 or v != states[i - 1]]
+    assert runs == ["+", "mixed", "-"]
+    assert s["events"] == {"absorption": 1, "injection": 1}
+    assert t["n"][rows][-1] == pytest.approx(-case.geometry.coils)
+
+    # the perversion enters at the turned (top) clamp and travels down, monotonically
+    travel = s["perversion_travel"]
+    assert travel["start"] > 0.6 and travel["end"] < 0.3
+    assert travel["backtrack"] <= 5e-3  # a fraction of one element (1/96 of L)
+
+    # the snaps: a jump of M at injection, a much smaller one at absorption (τ0)
+    jump_in, jump_out = s["injection"]["torque_jump"], s["absorption"]["torque_jump"]
+    assert jump_in > 0.05 and abs(jump_out) < 0.2 * jump_in
+    i = int(np.flatnonzero(t["event"] == "injection")[0])
+    work = np.pi * (t["torque"][i] + t["torque"][i - 1]) * (t["n"][i] - t["n"][i - 1])
+    released = t["energy"][i - 1] + work - t["energy"][i]
+    assert released > 0.01  # N·mm; a snap releases energy, the follower records it
+
+    # the plateau: near the biphasic model's torque (5 %: the short rod's clamp layers
+    # move it by 2.4 %), and oscillating once per turn (the fit resolves the period
+    # to ~1 % over the ~5 turns of the plateau; 5 % leaves room for the rod's finite length)
+    biphasic = equilibrium(BiphasicRod.from_case(case), 0.0, z).torque
+    assert s["plateau_torque_mean"] == pytest.approx(biphasic, rel=5e-2)
+    assert s["oscillation"]["period"] == pytest.approx(1.0, rel=5e-2)
+    assert s["oscillation"]["explained"] > 0.8
+
+    # energy balance between the snaps: ΔE = ∫ 2πM dn at fixed z, trapezoidal, whose
+    # O(step²) error is ~1e-4 of the work here (steps of 0.12 turn); 1e-3 covers it
+    n, m, e = t["n"][rows], t["torque"][rows], t["energy"][rows]
+    cuts = [0] + [k for k in range(rows.size) if t["event"][rows[k]]] + [rows.size]
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        seg = slice(a, b)
+        w = np.sum(np.pi * (m[seg][1:] + m[seg][:-1]) * np.diff(n[seg]))
+        assert e[seg][-1] - e[seg][0] == pytest.approx(w, rel=1e-3)
