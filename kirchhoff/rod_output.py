@@ -100,8 +100,9 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
     """Run the case's protocol on the Kirchhoff rod; write rod.csv and the shapes.
 
     on_progress(record) is called after each state is written (solver.path.StepRecord).
-    linear_solver: default SciPy's SuperLU unless [solver] linear_solver = 'pardiso' —
-    the rod's matrices have ~10³ dofs, where a factorisation takes milliseconds.
+    linear_solver: default [solver] linear_solver ('auto': LAPACK's banded LU on the
+    rod's tangents, whose half-bandwidth is 10 — 2.4 ms against 10 ms for SuperLU per
+    factorisation of the 9.5-coil rod at 72 elements per coil, solver/linear.py).
     Returns [rod.csv, rod.pvd]. A PathError of the follower is re-raised after the
     states reached so far are written.
     """
@@ -109,7 +110,7 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
     results.mkdir(parents=True, exist_ok=True)
     rod = KirchhoffRod.from_case(case)
     if linear_solver is None:
-        linear_solver = "pardiso" if case.solver.linear_solver == "pardiso" else "superlu"
+        linear_solver = case.solver.linear_solver
     controls = controls_from_case(
         case, predictor=getattr(case.solver, "predictor", "quadratic"),
         newton=NewtonControls(tolerance=case.solver.tolerance,
