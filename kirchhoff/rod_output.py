@@ -49,8 +49,10 @@ def rod_state_label(chirality) -> str:
     return "+" if chirality.alpha >= 0.5 else "-"
 
 
-def polyline_vtp(points: np.ndarray, point_data: dict[str, np.ndarray]) -> str:
-    """A VTK PolyData XML file (ASCII) with one polyline through ``points`` (m, 3)."""
+def polyline_vtp(points: np.ndarray, point_data: dict[str, np.ndarray],
+                 field_data: dict[str, float] | None = None) -> str:
+    """A VTK PolyData XML file (ASCII) with one polyline through ``points`` (m, 3), and
+    ``field_data`` (one value each: the state's n, z, loads…, as in the FE frames)."""
     m = points.shape[0]
 
     def array(name, values):
@@ -61,10 +63,15 @@ def polyline_vtp(points: np.ndarray, point_data: dict[str, np.ndarray]) -> str:
 
     coords = " ".join(repr(float(v)) for v in points.ravel())
     data = "".join(array(k, v) for k, v in point_data.items())
+    fields = "".join(
+        f'      <DataArray type="Float64" Name="{k}" NumberOfTuples="1" format="ascii">'
+        f"{float(v)!r}</DataArray>\n" for k, v in (field_data or {}).items())
+    field_block = f"    <FieldData>\n{fields}    </FieldData>\n" if fields else ""
     return (
         '<?xml version="1.0"?>\n'
         '<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">\n'
         "  <PolyData>\n"
+        f"{field_block}"
         f'    <Piece NumberOfPoints="{m}" NumberOfVerts="0" NumberOfLines="1" '
         'NumberOfStrips="0" NumberOfPolys="0">\n'
         '      <Points>\n'
@@ -154,7 +161,9 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
                 "radius": np.full(points.shape[0], radius),
                 "handedness": _handedness_at(rod, chi),
                 "arclength": rod.s,
-            }))
+            }, {"n": rec.n, "z": rec.z, "torque": rec.loads.torque,
+                "tension": rec.loads.tension, "energy": rec.energy, "alpha": chi.alpha,
+                "step": rec.step}))
             frames.append((float(rec.step), name))
             write_pvd(pvd_path, frames)
         if on_progress is not None:

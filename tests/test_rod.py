@@ -338,6 +338,21 @@ def test_write_rod_results_with_the_shared_follower(tmp_path):
     assert {"radius", "handedness", "arclength"} <= names
     # 16 elements: the two clamped sections and the 16 nodes between them (h/2 inside)
     assert int(piece.get("NumberOfPoints")) == 2 * 8 + 2
+    # the state as field data, read back with VTK's XML reader (the one ParaView uses)
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+    reader = vtkXMLPolyDataReader()
+    reader.SetFileName(str(tmp_path / frames[-1].get("file")))
+    reader.Update()
+    fd = reader.GetOutput().GetFieldData()
+    fields = {fd.GetArrayName(i): float(vtk_to_numpy(fd.GetArray(i))[0])
+              for i in range(fd.GetNumberOfArrays())}
+    step = int(float(frames[-1].get("timestep")))
+    row = next(r for r in rows if int(r["step"]) == step)
+    for key in ("n", "z", "torque", "tension", "energy", "alpha"):
+        assert fields[key] == pytest.approx(float(row[key]), rel=1e-12, abs=1e-15)
+    assert fields["step"] == step
 
 
 def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
