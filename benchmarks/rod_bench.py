@@ -16,6 +16,9 @@
         relative differences to the finest and the observed order.
     python benchmarks/rod_bench.py plateau [--coils 20] [--epc 24] [--n-stop 0]
         a long rod: M, T and α in the mixed state against the biphasic model at the same z.
+    python benchmarks/rod_bench.py clamps [--coils 4.75 9.5 19 38] [--epc 72] [--z 0.82]
+        the stretched natural winding (n0, z) of rods of the paper's section and pitch but
+        different lengths against the biphasic (+) helix: what the clamps add to M and T.
 
 Prints timings; asserts nothing (the physics checks are in tests/test_rod.py).
 On a loaded 2-core machine run it with OPENBLAS_NUM_THREADS=1: with OpenBLAS's default two
@@ -288,6 +291,24 @@ def _plateau_means(mixed, bp, brod):
     print(f"  max |alpha rod − alpha biphasic| {np.abs(rod['alpha'] - ref['alpha']).max():.4f}")
 
 
+def clamps(args):
+    """The clamps' share of M and T at (n0, z): the rod against the infinite helix."""
+    for coils in args.coils:
+        case = _case(coils, args.epc, args.z, path=[[coils, args.z]])
+        rod = KirchhoffRod.from_case(case)
+        t0 = time.perf_counter()
+        res = follow_path(rod, waypoints_from_case(case), controls_from_case(case),
+                          keep_states=False, stability=False)
+        r = res.records[-1]
+        bp, brod = _biphasic(case)
+        b = bp.equilibrium(brod, coils, r.z)
+        print(f"n0 = {coils:6.2f}: M rod {r.loads.torque:.6f} biphasic {b.torque:.6f} "
+              f"({r.loads.torque / b.torque - 1:+.2%})  T rod {r.loads.tension:.6f} "
+              f"biphasic {b.tension:.6f} ({r.loads.tension / b.tension - 1:+.2%})  "
+              f"E rod {r.energy:.5f} biphasic {b.energy:.5f}  "
+              f"({time.perf_counter() - t0:.1f} s)")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = p.add_subparsers(dest="what", required=True)
@@ -309,9 +330,13 @@ def main():
     q.add_argument("--z", type=float, default=0.82)
     q.add_argument("--n-stop", type=float, default=0.0)
     q.add_argument("--out")
+    cl = sub.add_parser("clamps")
+    cl.add_argument("--coils", type=float, nargs="+", default=[4.75, 9.5, 19.0, 38.0])
+    cl.add_argument("--epc", type=int, default=72)
+    cl.add_argument("--z", type=float, default=0.82)
     args = p.parse_args()
     {"unwind": unwind, "calls": calls, "convergence": convergence,
-     "plateau": plateau}[args.what](args)
+     "plateau": plateau, "clamps": clamps}[args.what](args)
 
 
 if __name__ == "__main__":
