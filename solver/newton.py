@@ -24,6 +24,7 @@ floating point cannot resolve (10·eps·sqrt(n_f)·max|H_ii|·max|x|) is accepte
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -354,6 +355,7 @@ def minimize_energy(
     blocks: FreeBlocks | None = None,
     shift: float = 0.0,
     trace: list | None = None,
+    on_accept: Callable[[np.ndarray, float], None] | None = None,
 ) -> NewtonResult:
     """Descend the energy over the free dofs from ``x0`` to a local minimum.
 
@@ -375,6 +377,8 @@ def minimize_energy(
     Converged means the residual test of :func:`newton_solve`; the caller checks the
     stability of the minimum found (a descent can stop on a degenerate saddle).
     ``trace``, if a list, receives (τ, accepted, ρ, E, ‖g_f‖) per iteration.
+    ``on_accept(x, E)`` is called with every accepted iterate (a long descent saves its
+    progress there, see solver.path's descent store).
     """
     blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
     f = blocks.free
@@ -449,6 +453,8 @@ def minimize_energy(
                     return NewtonResult(x, False, iterations, "nan", residuals, scale, e, g)
                 h_ff = None  # new point, new tangent
                 x, e, g = _chord_steps(model, x, e, g, f, factor, controls)
+                if on_accept is not None:
+                    on_accept(x, e)
         if trace is not None:
             trace.append((tau, accepted, rho, e, r))
         good = good + 1 if accepted and rho > 0.75 else 0

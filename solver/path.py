@@ -60,6 +60,7 @@ from solver.newton import (
 from solver.stability import Linearisation, classify_event, linearise, snap_to_stable
 
 __all__ = [
+    "DescentStore",
     "PathControls",
     "PathError",
     "PathResult",
@@ -189,6 +190,33 @@ def waypoints_from_case(case) -> list[tuple[float, float]]:
     """The case's protocol as absolute (n, z) waypoints: z = (z/L)·L, mm."""
     length = case.geometry.length
     return [(n, zl * length) for n, zl in case.protocol.waypoints(case.geometry)]
+
+
+class DescentStore:
+    """Where a snap's energy descent keeps its progress (the interface; solver.run has
+    the file-backed one). ``save(step, n, z, x)`` receives every accepted iterate of the
+    descent that leaves the stable state number ``step`` at (n, z) — an implementation
+    decides how often to write; ``load(step, n, z, n_dofs)`` returns the iterate saved
+    for that snap or None; ``clear()`` forgets it once the snap is over. The in-memory
+    default below serves the tests."""
+
+    def __init__(self) -> None:
+        self._saved: tuple[int, float, float, np.ndarray] | None = None
+
+    def save(self, step: int, n: float, z: float, x: np.ndarray) -> None:
+        self._saved = (int(step), float(n), float(z), np.array(x, dtype=float, copy=True))
+
+    def load(self, step: int, n: float, z: float, n_dofs: int) -> np.ndarray | None:
+        if self._saved is None:
+            return None
+        s, n_s, z_s, x = self._saved
+        # the resumed follower re-locates the critical point from the same stable state:
+        # the same bracket to round-off, but accept any (n, z) within it (1e-3 turn/mm)
+        same = s == step and abs(n_s - n) <= 1e-3 and abs(z_s - z) <= 1e-3
+        return x.copy() if same and x.shape == (n_dofs,) else None
+
+    def clear(self) -> None:
+        self._saved = None
 
 
 @dataclass(frozen=True)
@@ -336,6 +364,7 @@ def follow_path(
     stability: bool = True,
     progress: Callable[[StepRecord], None] | None = None,
     keep_states: bool = True,
+    descent_store: DescentStore | None = None,
 ) -> PathResult:
     """Follow the stable equilibria of ``model`` along ``waypoints_nz`` [(n, z mm), ...].
 
@@ -346,6 +375,8 @@ def follow_path(
     as it is found; Ctrl-C during them is held until they return. With
     ``stability=False`` no eigenvalues are computed and no snap is attempted.
     Raises PathError (with the records so far) when the step falls below min_step.
+    ``descent_store`` keeps the progress of a snap's energy descent (see DescentStore),
+    so that a run interrupted during a long snap resumes near where it stopped.
     """
     controls = replace(
         controls, locate_tolerance=max(controls.locate_tolerance, controls.min_step)
@@ -410,7 +441,7 @@ def follow_path(
             state.x_previous, state.arc_previous = None, math.nan  # new direction
             continue
         state = _advance(model, state, segments, controls, blocks, linear_solver, stability,
-                         amplitude, lin_at, deliver, result)
+                         amplitude, lin_at, deliver, result, descent_store)
     result.completed = True
     return result
 
@@ -486,7 +517,7 @@ def _lower_energy(model, y_a: np.ndarray, y_b: np.ndarray) -> np.ndarray:
 
 
 def _advance(model, state, segments, controls, blocks, linear_solver, stability, amplitude,
-             lin_at, deliver, result) -> _State:
+             lin_at, deliver, result, store=None) -> _State:
     """One accepted step (with its cuts, and a snap if the path lost stability)."""
     stage, arc = state.stage, state.arc
     seg_len = segments.lengths[stage]
@@ -521,7 +552,8 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
             failure = "unstable"
         if stability and step_len <= controls.locate_tolerance * (1 + 1e-9):
             snapped = _snap(model, state, res, lin_new, failure, n_new, z_new, arc, arc_new,
-                            stage, segments, controls, blocks, linear_solver, amplitude)
+                            stage, segments, controls, blocks, linear_solver, amplitude,
+                            store)
             if snapped is not None:
                 new, info = snapped
                 event = classify_event(info["perversions_before"], info["perversions_after"])
@@ -611,7 +643,7 @@ def _no_jump(info: dict, controls: PathControls) -> bool:
 
 
 def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, arc_new,
-          stage, segments, controls, blocks, linear_solver, amplitude):
+          stage, segments, controls, blocks, linear_solver, amplitude, store=None):
     """Descend to a stable state at (n_new, z_new) past a critical point; None if none."""
     if failure == "unstable":
         kind = "bifurcation"
@@ -629,8 +661,16 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     # bifurcation) needs the relaxation along its critical mode, which at a fold of the
     # ci rod's plateau cost ~85 s (3 constrained families) to find the same branch again
     mode = lin_from.mode if kind == "bifurcation" or not lin_from.stable else None
-    outcome = snap_to_stable(model, x_from, mode, lin_from.min_eigenvalue, blocks,
-                             controls.newton, amplitude, linear_solver)
+    saved = None if store is None else store.load(state.step, n_new, z_new, model.n_dofs)
+    if saved is not None:
+        saved = set_clamps(model, saved, n_new, z_new)
+    outcome = snap_to_stable(
+        model, x_from, mode, lin_from.min_eigenvalue, blocks, controls.newton, amplitude,
+        linear_solver, start=saved,
+        on_accept=None if store is None else (
+            lambda x, e: store.save(state.step, n_new, z_new, x)))
+    if store is not None:
+        store.clear()
     if outcome is None:
         return None
     x_before = res.x if kind == "bifurcation" else state.x

@@ -5,7 +5,10 @@ written as a VTU frame listed in results/solution.pvd, and saved as the checkpoi
 (atomic replace). The checkpoint records how many history rows and frames belong to it,
 so a run killed between two of those writes resumes from the checkpoint and first trims
 the history and the frame list back to it: the resumed history equals the
-uninterrupted one.
+uninterrupted one. A snap's energy descent (minutes to an hour on the paper's rod) also
+saves its latest iterate, at most once a minute, to results/descent.npz
+(:class:`DescentFile`), so that a run interrupted during a snap resumes its descent
+there instead of from the start; the file is removed once the snap is over.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from solver.output import (
     write_checkpoint,
 )
 from solver.path import (
+    DescentStore,
     PathError,
     StepRecord,
     controls_from_case,
@@ -36,7 +40,7 @@ from solver.path import (
     waypoints_from_case,
 )
 
-RESULT_FILES = ["history.csv", "checkpoint.npz", "solution.pvd"]
+RESULT_FILES = ["history.csv", "checkpoint.npz", "solution.pvd", "descent.npz"]
 _RECORD_SCALARS = ("step", "stage", "n", "z", "energy", "iterations", "min_eigenvalue",
                    "arc", "step_size", "next_step", "residual", "cuts")
 
@@ -146,6 +150,37 @@ def load_or_build_mesh(case: Case, cdir, say: Callable[[str], None]):
     return rod_mesh
 
 
+class DescentFile(DescentStore):
+    """The descent store of a solve: results/descent.npz (x, the stable state's step, n,
+    z), replaced atomically at most every ``interval`` seconds (a save costs one npz
+    write of the dof vector; the descent's iterations take 0.3–8 s each)."""
+
+    def __init__(self, path: str | Path, interval: float = 60.0):
+        super().__init__()
+        self.path, self.interval = Path(path), float(interval)
+        self._last = time.monotonic()
+
+    def save(self, step, n, z, x):
+        now = time.monotonic()
+        if now - self._last < self.interval:
+            return
+        self._last = now
+        write_checkpoint(self.path, {"x": x, "step": int(step), "n": float(n), "z": float(z)})
+
+    def load(self, step, n, z, n_dofs):
+        self._last = time.monotonic()  # the interval counts from the descent's start
+        if not self.path.exists():
+            return None
+        d = read_checkpoint(self.path)
+        self._saved = (int(d["step"]), float(d["n"]), float(d["z"]),
+                       np.asarray(d["x"], dtype=float))
+        return super().load(step, n, z, n_dofs)
+
+    def clear(self):
+        super().clear()
+        self.path.unlink(missing_ok=True)
+
+
 def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
                say: Callable[[str], None] = print, progress_stream=None) -> int:
     """Run the FE path following of ``case`` in the case directory ``cdir``.
@@ -227,7 +262,8 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         result = follow_path(model, waypoints, controls, on_step=on_step, start=start,
                              linear_solver=case.solver.linear_solver,
                              stability=case.solver.stability, progress=progress,
-                             keep_states=False)
+                             keep_states=False,
+                             descent_store=DescentFile(cdir.results / "descent.npz"))
         report.completed = result.completed
     except KeyboardInterrupt:
         bar.close()

@@ -249,6 +249,8 @@ def snap_to_stable(
     linear_solver: str = "auto",
     max_rounds: int = 3,
     max_amplitude: float | None = None,
+    start: np.ndarray | None = None,
+    on_accept=None,
 ) -> SnapOutcome | None:
     """Descend from the unstable or critical state ``x`` to a stable equilibrium.
 
@@ -267,6 +269,10 @@ def snap_to_stable(
        unconstrained minimum; it only lowers E, so it cannot return to the saddle.
     3. If that minimum is unstable (a degenerate saddle), repeat from it along its own
        critical mode, up to ``max_rounds``.
+    ``start``: an iterate of an interrupted descent of this snap (the clamps of x set);
+    when its energy is below that of x, the first round descends from it instead of
+    from 1. (the descent only lowers E, so every iterate lies on its way to the minimum).
+    ``on_accept(x, E)`` receives each accepted descent iterate (to save progress).
     Returns None when no stable equilibrium was found.
     """
     total = 0
@@ -278,7 +284,11 @@ def snap_to_stable(
         e0 = float(model.energy(x_cur))
         starts = []
         noise = 1e-10 * abs(e0)
-        if mode is not None:
+        if rounds == 1 and start is not None:
+            e_start = float(model.energy(start))
+            if e_start < e0 - noise:
+                starts.append((e_start, 1, np.array(start, dtype=float, copy=True)))
+        if mode is not None and not starts:
             # probe both sides with the first constrained minimum, then follow only the
             # lower (the side the rod takes; '+' on a tie: a symmetric bifurcation, whose
             # sides are mirror images). Following both cost twice (measured on the ci
@@ -301,7 +311,8 @@ def snap_to_stable(
         shift = 2.0 * max(-lam, 0.0) if math.isfinite(lam) else 0.0
         best = None
         for _e, sign, y in starts:
-            res = minimize_energy(model, y, controls, linear_solver, blocks, shift=shift)
+            res = minimize_energy(model, y, controls, linear_solver, blocks, shift=shift,
+                                  on_accept=on_accept)
             total += res.iterations
             if res.converged and (best is None or res.energy < best[1].energy - noise):
                 best = (sign, res)

@@ -27,6 +27,7 @@ from helixfem.case import case_from_dict, default_case
 from solver.model import Chirality, Loads
 from solver.newton import FreeBlocks, NewtonControls
 from solver.path import (
+    DescentStore,
     PathControls,
     PathError,
     controls_from_case,
@@ -670,3 +671,56 @@ def test_descent_corrector_finishes_where_newton_overshoots_a_soft_mode():
     # the root of q³ + ε q = 1e-3 is 0.1 to 1e-8: Newton's residual test (1e-8 of the
     # reaction scale) leaves |Δq| ~ 1e-9
     assert abs(q - 0.1) < 1e-6 and abs(res.x[1] - 1e-3) < 1e-9 and res.x[2] == 1e-3
+
+
+class _Interrupted(Exception):
+    pass
+
+
+class _CountingStore(DescentStore):
+    """An in-memory descent store that counts its saves and can stop the run after k."""
+
+    def __init__(self, stop_after: int | None = None):
+        super().__init__()
+        self.saves, self.stop_after = 0, stop_after
+
+    def save(self, step, n, z, x):
+        super().save(step, n, z, x)
+        self.saves += 1
+        if self.stop_after is not None and self.saves >= self.stop_after:
+            raise _Interrupted
+
+
+def test_a_snap_interrupted_during_its_descent_resumes_from_the_saved_iterate():
+    """The truss's fold snap, stopped after two accepted descent iterates and resumed
+    from the last stable state with the store: the same snap, the same state after it
+    (to Newton's tolerance, 1e-9 in Y: the two descents end at the same minimum by
+    different iterates), fewer descent iterations, and the store emptied afterwards."""
+    m = Truss()
+    waypoints = [(0.0, m.h), (0.0, -1.5 * m.h)]
+    full_store = _CountingStore()
+    _, full = _run(m, waypoints, TRUSS_CONTROLS, descent_store=full_store)
+    ev = next(r for r in full if r.event)
+    assert full_store.saves >= 3  # the descent is long enough to be interrupted
+
+    store = _CountingStore(stop_after=2)
+    first = []
+    with pytest.raises(_Interrupted):
+        follow_path(m, waypoints, TRUSS_CONTROLS, on_step=first.append,
+                    linear_solver="superlu", descent_store=store)
+    assert first[-1].step == ev.step - 1 and store.load(
+        first[-1].step, ev.n, ev.z, m.n_dofs) is not None
+
+    store.stop_after = None
+    rest = []
+    follow_path(m, waypoints, TRUSS_CONTROLS, on_step=rest.append, start=first[-1],
+                linear_solver="superlu", descent_store=store)
+    again = rest[0]
+    assert (again.step, again.event, again.n, again.z) == (ev.step, ev.event, ev.n, ev.z)
+    assert again.event_info["kind"] == ev.event_info["kind"] == "fold"
+    assert abs(again.x[1] - ev.x[1]) < 1e-9
+    assert again.event_info["energy_released"] == pytest.approx(
+        ev.event_info["energy_released"], rel=1e-9)
+    assert again.event_info["descent_iterations"] < ev.event_info["descent_iterations"]
+    assert store.load(first[-1].step, ev.n, ev.z, m.n_dofs) is None
+    assert rest[-1].z == -1.5 * m.h

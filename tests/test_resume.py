@@ -164,3 +164,27 @@ def test_run_json_records_provenance(reference):
     solve = data["stages"]["solve"]
     assert solve["completed"] is True and solve["steps"] == len(table["step"])
     assert solve["wall_time"] > 0 and "events" in solve
+
+
+def test_descent_file_saves_at_most_once_per_interval_and_is_removed_after_the_snap(tmp_path):
+    """solver.run.DescentFile: the file-backed store of a snap's descent progress."""
+    import numpy as np
+
+    from solver.run import DescentFile
+
+    path = tmp_path / "descent.npz"
+    store = DescentFile(path, interval=0.0)
+    x = np.arange(6.0)
+    store.save(7, 1.25, 30.0, x)
+    assert path.exists()
+    # a new store (a resumed run) reads it back for the same snap only
+    again = DescentFile(path, interval=3600.0)
+    assert np.array_equal(again.load(7, 1.25 + 1e-6, 30.0, 6), x)
+    assert again.load(8, 1.25, 30.0, 6) is None  # another stable state: another snap
+    assert again.load(7, 1.3, 30.0, 6) is None  # another winding
+    assert again.load(7, 1.25, 30.0, 5) is None  # another mesh
+    # within the interval nothing is written
+    again.save(7, 1.25, 30.0, x + 1.0)
+    assert np.array_equal(DescentFile(path).load(7, 1.25, 30.0, 6), x)
+    again.clear()
+    assert not path.exists() and again.load(7, 1.25, 30.0, 6) is None
