@@ -194,16 +194,17 @@ def waypoints_from_case(case) -> list[tuple[float, float]]:
 
 class DescentStore:
     """Where a snap's energy descent keeps its progress (the interface; solver.run has
-    the file-backed one). ``save(step, n, z, x)`` receives every accepted iterate of the
-    descent that leaves the stable state number ``step`` at (n, z) — an implementation
-    decides how often to write; ``load(step, n, z, n_dofs)`` returns the iterate saved
-    for that snap or None; ``clear()`` forgets it once the snap is over. The in-memory
-    default below serves the tests."""
+    the file-backed one). ``save(step, n, z, x, energy)`` receives every accepted iterate
+    of the descent that leaves the stable state number ``step`` at (n, z), and its energy
+    (N·mm) — an implementation decides how often to write; ``load(step, n, z, n_dofs)``
+    returns the iterate saved for that snap or None; ``clear()`` forgets it once the snap
+    is over. The in-memory default below serves the tests."""
 
     def __init__(self) -> None:
         self._saved: tuple[int, float, float, np.ndarray] | None = None
 
-    def save(self, step: int, n: float, z: float, x: np.ndarray) -> None:
+    def save(self, step: int, n: float, z: float, x: np.ndarray,
+             energy: float = math.nan) -> None:
         self._saved = (int(step), float(n), float(z), np.array(x, dtype=float, copy=True))
 
     def load(self, step: int, n: float, z: float, n_dofs: int) -> np.ndarray | None:
@@ -668,7 +669,7 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         model, x_from, mode, lin_from.min_eigenvalue, blocks, controls.newton, amplitude,
         linear_solver, start=saved,
         on_accept=None if store is None else (
-            lambda x, e: store.save(state.step, n_new, z_new, x)))
+            lambda x, e: store.save(state.step, n_new, z_new, x, e)))
     if store is not None:
         store.clear()
     if outcome is None:

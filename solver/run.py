@@ -153,14 +153,22 @@ def load_or_build_mesh(case: Case, cdir, say: Callable[[str], None]):
 class DescentFile(DescentStore):
     """The descent store of a solve: results/descent.npz (x, the stable state's step, n,
     z), replaced atomically at most every ``interval`` seconds (a save costs one npz
-    write of the dof vector; the descent's iterations take 0.3–8 s each)."""
+    write of the dof vector; the descent's iterations take 0.3–8 s each).
+    ``on_iterate(k, energy)``, if given, hears of every accepted iterate (the k-th of
+    this snap): the progress bar shows it, since a snap can run for many minutes."""
 
-    def __init__(self, path: str | Path, interval: float = 60.0):
+    def __init__(self, path: str | Path, interval: float = 60.0,
+                 on_iterate: Callable[[int, float], None] | None = None):
         super().__init__()
         self.path, self.interval = Path(path), float(interval)
+        self.on_iterate = on_iterate
+        self.iterates = 0
         self._last = time.monotonic()
 
-    def save(self, step, n, z, x):
+    def save(self, step, n, z, x, energy=float("nan")):
+        self.iterates += 1
+        if self.on_iterate is not None:
+            self.on_iterate(self.iterates, float(energy))
         now = time.monotonic()
         if now - self._last < self.interval:
             return
@@ -178,6 +186,7 @@ class DescentFile(DescentStore):
 
     def clear(self):
         super().clear()
+        self.iterates = 0
         self.path.unlink(missing_ok=True)
 
 
@@ -251,11 +260,18 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
             report.events.append(info)
             say(f"\nsolve: {record.event} at n = {record.n:.4f} (step {record.step})")
 
+    last = {"fraction": 0.0, "step": 0}
+
     def progress(record: StepRecord) -> None:
         stage = min(record.stage, len(seg_len) - 1)
         frac = (done_before[stage] + record.arc) / total if total > 0 else 1.0
+        last.update(fraction=frac, step=record.step)
         bar.update(frac, step=record.step, n=record.n, z=record.z,
                    M=record.loads.torque, T=record.loads.tension)
+
+    def snapping(k: int, energy: float) -> None:
+        bar.update(last["fraction"], step=last["step"], snap=f"descent iterate {k}",
+                   E=energy)
 
     t0 = time.monotonic()
     try:
@@ -263,7 +279,8 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
                              linear_solver=case.solver.linear_solver,
                              stability=case.solver.stability, progress=progress,
                              keep_states=False,
-                             descent_store=DescentFile(cdir.results / "descent.npz"))
+                             descent_store=DescentFile(cdir.results / "descent.npz",
+                                                       on_iterate=snapping))
         report.completed = result.completed
     except KeyboardInterrupt:
         bar.close()

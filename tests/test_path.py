@@ -682,11 +682,12 @@ class _CountingStore(DescentStore):
 
     def __init__(self, stop_after: int | None = None):
         super().__init__()
-        self.saves, self.stop_after = 0, stop_after
+        self.saves, self.stop_after, self.energies = 0, stop_after, []
 
-    def save(self, step, n, z, x):
-        super().save(step, n, z, x)
+    def save(self, step, n, z, x, energy=math.nan):
+        super().save(step, n, z, x, energy)
         self.saves += 1
+        self.energies.append(energy)
         if self.stop_after is not None and self.saves >= self.stop_after:
             raise _Interrupted
 
@@ -702,6 +703,9 @@ def test_a_snap_interrupted_during_its_descent_resumes_from_the_saved_iterate():
     _, full = _run(m, waypoints, TRUSS_CONTROLS, descent_store=full_store)
     ev = next(r for r in full if r.event)
     assert full_store.saves >= 3  # the descent is long enough to be interrupted
+    # the iterates it hears of descend: each accepted one lowers E
+    assert np.all(np.diff(full_store.energies) < 0)
+    assert full_store.energies[-1] == pytest.approx(ev.energy, abs=1e-9)
 
     store = _CountingStore(stop_after=2)
     first = []

@@ -188,3 +188,11 @@ def test_descent_file_saves_at_most_once_per_interval_and_is_removed_after_the_s
     assert np.array_equal(DescentFile(path).load(7, 1.25, 30.0, 6), x)
     again.clear()
     assert not path.exists() and again.load(7, 1.25, 30.0, 6) is None
+    # every iterate reaches on_iterate (the progress bar), numbered within the snap
+    heard = []
+    shown = DescentFile(path, interval=3600.0, on_iterate=lambda k, e: heard.append((k, e)))
+    shown.save(7, 1.25, 30.0, x, 2.5)
+    shown.save(7, 1.25, 30.0, x, 2.4)
+    shown.clear()
+    shown.save(9, -1.0, 30.0, x, 2.0)
+    assert heard == [(1, 2.5), (2, 2.4), (1, 2.0)]
