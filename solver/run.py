@@ -154,8 +154,9 @@ class DescentFile(DescentStore):
     """The descent store of a solve: results/descent.npz (x, the stable state's step, n,
     z), replaced atomically at most every ``interval`` seconds (a save costs one npz
     write of the dof vector; the descent's iterations take 0.3–8 s each).
-    ``on_iterate(k, energy)``, if given, hears of every accepted iterate (the k-th of
-    this snap): the progress bar shows it, since a snap can run for many minutes."""
+    ``on_iterate(k, energy)``, if given, hears of every accepted iterate or relaxation
+    minimum (the k-th of this snap): the progress bar shows it, since a snap can run for
+    many minutes."""
 
     def __init__(self, path: str | Path, interval: float = 60.0,
                  on_iterate: Callable[[int, float], None] | None = None):

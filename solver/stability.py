@@ -189,7 +189,7 @@ HANDOVER = 1e3
 
 
 def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, amplitude,
-                      max_amplitude, steps=None):
+                      max_amplitude, steps=None, on_minimum=None):
     """Follow the constrained minima x(ε) of E on mode·(x_f − x0_f) = sign·ε·|mode|², ε
     doubling from ``amplitude``, while the energy falls, until the state is clearly out
     of equilibrium (HANDOVER) or after ``steps`` minima; returns (ε, E, x) of the last
@@ -199,7 +199,8 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
     while μ > 0, which decides where E changes by less than its round-off; the family
     is left as soon as μ ≤ 0 (E rises beyond). Each constrained solve starts from the
     secant extrapolation of the last two minima (exact on the constraint), which follows
-    the curved family; a failed solve is retried with half the increment (4 times)."""
+    the curved family; a failed solve is retried with half the increment (4 times).
+    ``on_minimum(x, E)`` receives each minimum that lowered E (to save progress)."""
     f = blocks.free
     d = sign * mode
     d_norm = float(np.linalg.norm(d))
@@ -228,6 +229,8 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
         if not falling:
             break
         best, e_best = res.x, min(res.energy, e_best)
+        if on_minimum is not None:
+            on_minimum(res.x, res.energy)
         x_prev, x, eps_prev, eps_cur = x, res.x, eps_cur, eps
         if (res.multiplier <= 0 or abs(res.multiplier) * d_norm >= handover
                 or (steps is not None and eps_cur >= amplitude * 2 ** (steps - 1))):
@@ -269,10 +272,15 @@ def snap_to_stable(
        unconstrained minimum; it only lowers E, so it cannot return to the saddle.
     3. If that minimum is unstable (a degenerate saddle), repeat from it along its own
        critical mode, up to ``max_rounds``.
-    ``start``: an iterate of an interrupted descent of this snap (the clamps of x set);
+    ``start``: an iterate of an interrupted snap (a descent iterate or a relaxation
+    minimum, the clamps of x set);
     when its energy is below that of x, the first round descends from it instead of
     from 1. (the descent only lowers E, so every iterate lies on its way to the minimum).
-    ``on_accept(x, E)`` receives each accepted descent iterate (to save progress).
+    ``on_accept(x, E)`` receives each accepted descent iterate and each constrained
+    minimum of the relaxation that lowered E (to save progress: on the coarse fig3 rod's
+    injection the relaxation took ~65 min over two rounds before the descent began).
+    The probes of the two sides are not reported: a resumed snap must not start on the
+    side that was not taken.
     Returns None when no stable equilibrium was found.
     """
     total = 0
@@ -303,7 +311,8 @@ def snap_to_stable(
             if probes:
                 sign = -min(probes)[1]
                 relaxed = _relax_along_mode(model, x_cur, mode, sign, blocks, controls,
-                                            linear_solver, amplitude, top)
+                                            linear_solver, amplitude, top,
+                                            on_minimum=on_accept)
                 if relaxed is not None:
                     starts.append((relaxed[1], sign, relaxed[2]))
         if not starts:

@@ -728,3 +728,41 @@ def test_a_snap_interrupted_during_its_descent_resumes_from_the_saved_iterate():
     assert again.event_info["descent_iterations"] < ev.event_info["descent_iterations"]
     assert store.load(first[-1].step, ev.n, ev.z, m.n_dofs) is None
     assert rest[-1].z == -1.5 * m.h
+
+
+def test_a_bifurcation_snap_interrupted_during_its_relaxation_resumes_past_it():
+    """The column's pitchfork: the relaxation along the critical mode reports its
+    constrained minima to the store too (on the coarse fig3 rod it took ~65 min before
+    the descent began). Stopped at the first minimum and resumed, the snap starts from
+    it — no relaxation again, fewer saves — and ends in the same buckled state (1e-6 in
+    θ, the tolerance of the pitchfork test above) with the same energy released."""
+    m = Column()
+    controls = PathControls(initial_step=0.05, min_step=1e-6, max_step=0.1,
+                            locate_tolerance=1e-4)
+    waypoints = [(0.0, 0.0), (0.0, 1.0)]
+    full_store = _CountingStore()
+    _, full = _run(m, waypoints, controls, descent_store=full_store)
+    ev = next(r for r in full if r.event)
+    assert ev.event_info["kind"] == "bifurcation"
+    assert full_store.saves >= 3 and np.all(np.diff(full_store.energies) < 0)
+
+    store = _CountingStore(stop_after=1)
+    first = []
+    with pytest.raises(_Interrupted):
+        follow_path(m, waypoints, controls, on_step=first.append,
+                    linear_solver="superlu", descent_store=store)
+    assert first[-1].step == ev.step - 1
+    saved = store.load(first[-1].step, ev.n, ev.z, m.n_dofs)
+    assert saved is not None and saved[0] != 0.0  # off the straight branch already
+
+    store.stop_after, store.saves = None, 0
+    rest = []
+    follow_path(m, waypoints, controls, on_step=rest.append, start=first[-1],
+                linear_solver="superlu", descent_store=store)
+    again = rest[0]
+    assert (again.step, again.event, again.z) == (ev.step, ev.event, ev.z)
+    assert abs(again.x[0] - ev.x[0]) < 1e-6
+    assert again.event_info["energy_released"] == pytest.approx(
+        ev.event_info["energy_released"], abs=1e-11)
+    assert store.saves < full_store.saves - 1
+    assert store.load(first[-1].step, ev.n, ev.z, m.n_dofs) is None
