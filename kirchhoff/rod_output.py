@@ -5,13 +5,15 @@ with the project's one stability-aware path follower (solver.path.follow_path) a
 as each stable state is found (so an interrupted run keeps what it computed):
 
 - ``rod.csv``: one row per converged stable state, columns ``ROD_COLUMNS`` (those of
-  conventions.md for rod.csv, plus the bottom loads, the eigenvalue and, for a snap, the
-  loads just before it, and ``contact_gap`` of mesh.contact as in history.csv: the
+  conventions.md for rod.csv, plus the bottom loads, the eigenvalue, the event cells of
+  history.csv (solver.output.EVENT_COLUMNS: the kind, the state just before a snap and
+  the energy it released), and ``contact_gap`` of mesh.contact as in history.csv: the
   closest approach of two non-neighbouring stretches of the centerline minus d, mm,
   negative where the rod, which has no contact either, would pass through itself).
   ``event`` is the follower's (a snap: ``event_kind`` fold or
   bifurcation) or, when the number of perversions goes 0 ↔ 1 between two stable states
-  without a snap, 'injection'/'absorption' with ``event_kind`` 'continuous';
+  without a snap, 'injection'/'absorption' with ``event_kind`` 'continuous'
+  (solver.output.event_cells);
 - ``rod.pvd`` + ``rod_NNNNN.vtp``: the centerline as a ParaView polyline per state
   (every ``[output] vtu_every``-th state, and every event), with point data ``radius``
   (d/2, mm, for a Tube filter), ``handedness`` (+1 natural, −1 inverted, 0 undecided) and
@@ -28,17 +30,21 @@ import numpy as np
 from kirchhoff.rod import KirchhoffRod
 from mesh.contact import contact_gap
 from solver.newton import NewtonControls
-from solver.output import HistoryFile, atomic_write_text, write_pvd
+from solver.output import (
+    EVENT_COLUMNS,
+    HistoryFile,
+    atomic_write_text,
+    event_cells,
+    write_pvd,
+)
 from solver.path import PathError, controls_from_case, follow_path, waypoints_from_case
-from solver.stability import classify_event
 
 __all__ = ["ROD_COLUMNS", "rod_state_label", "write_rod_results", "polyline_vtp"]
 
 ROD_COLUMNS = (
     "step", "stage", "n", "z", "z_over_L", "torque", "tension", "torque_bottom",
     "tension_bottom", "energy", "alpha", "state", "perversion", "perversions",
-    "contact_gap", "iterations", "min_eigenvalue", "event", "event_kind", "torque_before",
-    "tension_before",
+    "contact_gap", "iterations", "min_eigenvalue", "event", *EVENT_COLUMNS,
 )  # fmt: skip
 
 
@@ -132,14 +138,8 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
 
     def on_step(rec):
         chi = rod.chirality(rec.x)
-        info = rec.event_info or {}
-        event, kind = rec.event, info.get("kind")
-        count, before = len(chi.perversions), previous["perversions"]
-        if not event and before is not None and {before, count} == {0, 1}:
-            # the perversion appeared or left between two stable states with no loss of
-            # stability (on the paper's rod the absorption is such a near-critical,
-            # continuous passage): recorded as the event, of kind 'continuous'
-            event, kind = classify_event(before, count), "continuous"
+        count = len(chi.perversions)
+        cells = event_cells(rec.event, rec.event_info, previous["perversions"], count)
         previous["perversions"] = count
         points = rod.centerline(rec.x)
         history.append(dict(
@@ -151,9 +151,7 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
             perversions=len(chi.perversions),
             contact_gap=contact_gap(points, rod.s, case.geometry.thickness),
             iterations=rec.iterations,
-            min_eigenvalue=rec.min_eigenvalue, event=event,
-            event_kind=kind, torque_before=info.get("torque_before"),
-            tension_before=info.get("tension_before"),
+            min_eigenvalue=rec.min_eigenvalue, **cells,
         ))
         if every and (rec.step % every == 0 or rec.event):
             name = f"rod_{rec.step:05d}.vtp"

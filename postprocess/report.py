@@ -197,9 +197,12 @@ def _comparison_rows(summary: dict) -> list[list]:
         ("injection winding n (turns)", ("injection", "n")),
         ("injection winding n/n0", ("injection", "n_over_n0")),
         ("torque jump at injection (N·mm)", ("injection", "torque_jump")),
+        ("energy released at injection (N·mm)", ("injection", "energy_released")),
         ("absorption winding n (turns)", ("absorption", "n")),
         ("absorption winding n/n0", ("absorption", "n_over_n0")),
         ("torque jump at absorption (N·mm)", ("absorption", "torque_jump")),
+        ("energy released at absorption (N·mm; 0: continuous)",
+         ("absorption", "energy_released")),
         ("tension at n = 0 (N)", ("tension_at_n0",)),
         ("oscillation of M on the plateau: period (turns)", ("oscillation", "period")),
         ("oscillation of M on the plateau: amplitude (N·mm)", ("oscillation", "amplitude")),
@@ -208,6 +211,9 @@ def _comparison_rows(summary: dict) -> list[list]:
         ("perversion's largest step back (s/L; 0: monotonic)",
          ("perversion_travel", "backtrack")),
         ("injections / absorptions / other snaps", ("events",)),
+        ("energy balance between snaps: largest |ΔE − ∫(2πM dn + T dz)| (N·mm)",
+         ("energy_balance", "max_error")),
+        ("the same relative to Σ|work| of its stretch", ("energy_balance", "relative")),
     ]
     return [[html.escape(label)] + [_fmt(get(k, *path)) for k, _ in keys]
             for label, path in quantities], [name for _, name in keys]

@@ -13,7 +13,13 @@ postprocess.tables) along the unwinding at the final height z of the protocol:
   (N·mm) of the best-fitting sinusoid over the mixed rows, after a linear trend;
 - the perversion's travel: its position s/L at the first and last mixed rows, and how
   far it ever moved against its net direction (0 for a monotonic travel);
-- the number of events of each kind along the unwinding;
+- the number of events of each kind along the unwinding, and for each snap its kind and
+  the energy it released (N·mm, the solver's: E before + mandrel work − E after);
+- the energy balance between the snaps, over the whole path (stretch and unwinding):
+  ΔE against the mandrels' work ∫ 2πM dn + T dz (trapezoidal) over each stretch of
+  consecutive states without a snap; the largest accumulated difference (N·mm) and the
+  same relative to that stretch's Σ|work| (the trapezoidal rule's O(Δn²) error: a check
+  that the reported M and T are the derivatives of the reported E);
 - eq. (6): M_plateau ≈ −B Γ z z0 sqrt(1 − (z0/L)²) / (R0 L²), signed by the chirality.
 
 The mixed state is, per model: ``state == 'mixed'`` (biphasic and rod tables), or for
@@ -30,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "energy_balance",
     "eq6_plateau_torque",
     "torque_oscillation",
     "perversion_travel",
@@ -108,8 +115,61 @@ def _snap(table: dict, rows: np.ndarray, kind: str, continuous: bool) -> dict:
         prev = rows[rows < i]
         m_before = float(table["torque"][prev[-1]]) if prev.size else math.nan
         jump = m_after - m_before
-    return {"n": n, "torque_jump": _none_if_nan(jump), "torque_before": _none_if_nan(m_before),
-            "torque_after": m_after}
+    out = {"n": n, "torque_jump": _none_if_nan(jump), "torque_before": _none_if_nan(m_before),
+           "torque_after": m_after}
+    if not continuous:
+        kind = table.get("event_kind")
+        out["kind"] = str(kind[i]) if kind is not None and str(kind[i]) else None
+        out["energy_released"] = _none_if_nan(_cell(table, "energy_released", i))
+    return out
+
+
+def _cell(table: dict, column: str, i: int) -> float:
+    try:
+        return float(table[column][i])
+    except (KeyError, TypeError, ValueError):
+        return math.nan
+
+
+def energy_balance(table: dict) -> dict | None:
+    """ΔE against the mandrels' work between snaps, over all rows in path order.
+
+    Per step i → i+1 (the state i+1 reached without a snap: no follower event on it;
+    a 'continuous' injection or absorption is no snap), W = π(M_i + M_i+1)(n_i+1 − n_i)
+    + ½(T_i + T_i+1)(z_i+1 − z_i), N·mm. A snap ends a stretch. Returns the number of
+    stretches, the largest |Σ(ΔE − W)| over a stretch (``max_error``, N·mm), that
+    divided by the stretch's Σ|W| (``relative``), and the total |W| (N·mm); None with
+    fewer than two rows."""
+    if table is None or not {"n", "z", "torque", "tension", "energy"} <= set(table):
+        return None
+    n, z, m, t, e = (np.asarray(table[c], dtype=float)
+                     for c in ("n", "z", "torque", "tension", "energy"))
+    if n.size < 2:
+        return None
+    ev = table.get("event")
+    kind = table.get("event_kind")
+    snap = np.zeros(n.size, dtype=bool)
+    if ev is not None:
+        for i in range(n.size):
+            k = str(kind[i]) if kind is not None else ""
+            snap[i] = bool(str(ev[i])) and k != "continuous"
+    work = np.pi * (m[:-1] + m[1:]) * np.diff(n) + 0.5 * (t[:-1] + t[1:]) * np.diff(z)
+    diff = np.diff(e) - work
+    ok = ~snap[1:] & np.isfinite(diff)
+    worst, worst_rel, stretches, total = 0.0, 0.0, 0, float(np.sum(np.abs(work[ok])))
+    start = 0
+    for stop in [*np.flatnonzero(~ok), ok.size]:
+        seg = slice(start, stop)
+        if stop > start:
+            stretches += 1
+            acc = np.abs(np.cumsum(diff[seg]))
+            scale = float(np.sum(np.abs(work[seg])))
+            worst = max(worst, float(acc.max()))
+            if scale > 0:
+                worst_rel = max(worst_rel, float(acc.max()) / scale)
+        start = stop + 1
+    return {"stretches": stretches, "max_error": worst, "relative": worst_rel,
+            "total_work": total}
 
 
 def _none_if_nan(v):
@@ -205,6 +265,7 @@ def model_summary(table: dict | None, z_final: float, n0: float,
         "injection": _snap(table, rows, "injection", continuous),
         "absorption": _snap(table, rows, "absorption", continuous),
         "events": _event_counts(table, rows),
+        "energy_balance": None if continuous else energy_balance(table),
         # the biphasic model is an infinite rod: its plateau has no once-per-turn term
         "oscillation": (torque_oscillation(np.asarray(table["n"], dtype=float)[rows][mixed],
                                            torque[mixed])

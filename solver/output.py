@@ -21,13 +21,42 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+#: the cells of an event row after ``event``: how the state was reached (the follower's
+#: 'fold' or 'bifurcation', or 'continuous': a perversion came or went between two stable
+#: states with no loss of stability), the state just before (n, M, T, E of the last
+#: stable state of the lost branch, or of the critical one at a bifurcation) and the
+#: energy released by the snap (N·mm: E_before + mandrel work − E_after)
+EVENT_COLUMNS = ("event_kind", "n_before", "torque_before", "tension_before",
+                 "energy_before", "energy_released")
+
 HISTORY_COLUMNS = (
     "step", "stage", "n", "z", "z_over_L",
     "torque", "tension", "torque_bottom", "tension_bottom",
     "torque_traction", "tension_traction",
     "energy", "alpha", "perversion", "perversions", "contact_gap",
-    "iterations", "min_eigenvalue", "event",
+    "iterations", "min_eigenvalue", "event", *EVENT_COLUMNS,
 )  # fmt: skip
+
+
+def event_cells(event: str, event_info: dict | None, perversions_before: int | None,
+                perversions: int) -> dict:
+    """``event`` and the EVENT_COLUMNS of a history row.
+
+    ``event``/``event_info``: the path follower's (solver.path.StepRecord); with no
+    event, a change of the perversion count 0 ↔ 1 from the previous stable state
+    (``perversions_before``, None at the first) to this one (``perversions``) is the
+    event, of kind 'continuous' (on the paper's rod the Kirchhoff model absorbs its
+    perversion so, near-critically, without a snap), and releases no energy."""
+    from solver.stability import classify_event
+
+    if not event and perversions_before is not None and {perversions_before,
+                                                         perversions} == {0, 1}:
+        return {"event": classify_event(perversions_before, perversions),
+                "event_kind": "continuous", "energy_released": 0.0}
+    info = event_info or {}
+    cells = {"event": event, "event_kind": info.get("kind")}
+    cells.update({c: info.get(c) for c in EVENT_COLUMNS[1:]})
+    return cells
 
 
 # ---------------------------------------------------------------------------- atomic files

@@ -25,6 +25,7 @@ from helixfem.case import Case, CaseError
 from solver.model import Loads
 from solver.output import (
     HistoryFile,
+    event_cells,
     read_checkpoint,
     read_history,
     read_pvd,
@@ -62,9 +63,12 @@ class SolveReport:
 
 
 def history_row(record: StepRecord, length: float, chirality=None,
-                contact_gap: float | None = None) -> dict:
+                contact_gap: float | None = None,
+                perversions_before: int | None = None) -> dict:
     """One history.csv row (columns of conventions.md) from a record; ``length`` = L, mm;
-    ``contact_gap`` (mm, mesh.contact) left empty when None."""
+    ``contact_gap`` (mm, mesh.contact) left empty when None; ``perversions_before``: the
+    perversion count of the previous row, for a continuous injection or absorption
+    (solver.output.event_cells)."""
     loads: Loads = record.loads
     row = {
         "step": record.step,
@@ -79,7 +83,6 @@ def history_row(record: StepRecord, length: float, chirality=None,
         "energy": record.energy,
         "iterations": record.iterations,
         "min_eigenvalue": record.min_eigenvalue,
-        "event": record.event,
         "contact_gap": contact_gap,
     }
     if chirality is not None:
@@ -87,7 +90,18 @@ def history_row(record: StepRecord, length: float, chirality=None,
         row["perversions"] = len(chirality.perversions)
         # conventions.md: the position of *the* perversion; with several, the first
         row["perversion"] = chirality.perversions[0] if chirality.perversions else None
+        row.update(event_cells(record.event, record.event_info, perversions_before,
+                               row["perversions"]))
+    else:
+        row.update(event_cells(record.event, record.event_info, None, 0))
     return row
+
+
+def _int_or_none(cell) -> int | None:
+    try:
+        return int(float(cell))
+    except (TypeError, ValueError):
+        return None
 
 
 def centerline_gap(rod_mesh, stations, positions: np.ndarray, thickness: float) -> float:
@@ -230,7 +244,10 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         report.resumed_from = start.step
         say(f"solve: resuming after step {start.step} at n = {start.n:.6g}, z = {start.z:.6g}")
     history = HistoryFile(cdir.history, append=resuming)
-    rows = len(read_history(cdir.history)) if resuming else 0
+    kept = read_history(cdir.history) if resuming else []
+    rows = len(kept)
+    # the perversion count of the last row, for a continuous event at the next one
+    last_count = {"perversions": _int_or_none(kept[-1].get("perversions")) if kept else None}
 
     # path length in the normalised plane (n/|n0|, z/L), per segment, for the progress bar
     pts = np.asarray(waypoints, dtype=float) / [abs(case.geometry.coils), case.geometry.length]
@@ -244,7 +261,9 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         chir = model.chirality(record.x)
         gap = centerline_gap(rod_mesh, stations, model.positions(record.x),
                              case.geometry.thickness)
-        row = history_row(record, case.geometry.length, chir, gap)
+        row = history_row(record, case.geometry.length, chir, gap,
+                          last_count["perversions"])
+        last_count["perversions"] = row["perversions"]
         row.update(clamp_traction_loads(model, record.x))
         history.append(row)
         rows += 1
@@ -255,11 +274,12 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
             write_checkpoint(cdir.checkpoint, record_to_arrays(record, rows, frames.count))
         report.steps += 1
         report.iterations += record.iterations
-        if record.event:
-            info = {"step": record.step, "event": record.event, "n": record.n, "z": record.z}
+        if row["event"]:
+            info = {"step": record.step, "event": row["event"], "n": record.n, "z": record.z,
+                    "kind": row["event_kind"]}
             info.update(record.event_info or {})
             report.events.append(info)
-            say(f"\nsolve: {record.event} at n = {record.n:.4f} (step {record.step})")
+            say(f"\nsolve: {row['event']} at n = {record.n:.4f} (step {record.step})")
 
     last = {"fraction": 0.0, "step": 0}
 

@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 
 from solver.output import (
+    EVENT_COLUMNS,
     HISTORY_COLUMNS,
     HistoryFile,
     atomic_write_text,
+    event_cells,
     format_value,
     read_checkpoint,
     read_history,
@@ -94,3 +96,24 @@ def test_format_value():
     assert format_value(None) == "" and format_value(float("nan")) == ""
     assert format_value(True) == "1" and format_value(np.int64(3)) == "3"
     assert float(format_value(np.float64(0.1))) == 0.1
+
+
+def test_event_cells_of_a_snap_and_of_a_continuous_passage():
+    """A follower's snap keeps its kind, state before and energy released; with no snap
+    a perversion count going 0 → 1 or 1 → 0 is an injection or absorption of kind
+    'continuous' that released nothing; 1 → 2 or the first row (no count before) is
+    no event."""
+    info = {"kind": "bifurcation", "n_before": 4.5, "torque_before": -0.14,
+            "tension_before": 0.07, "energy_before": 8.1, "energy_released": 0.49,
+            "descent_iterations": 12}
+    cells = event_cells("injection", info, 0, 1)
+    assert cells == {"event": "injection", "event_kind": "bifurcation", "n_before": 4.5,
+                     "torque_before": -0.14, "tension_before": 0.07,
+                     "energy_before": 8.1, "energy_released": 0.49}
+    assert set(cells) == {"event", *EVENT_COLUMNS}
+    assert event_cells("", None, 1, 0) == {"event": "absorption",
+                                           "event_kind": "continuous",
+                                           "energy_released": 0.0}
+    assert event_cells("", None, 0, 1)["event"] == "injection"
+    assert event_cells("", None, 1, 2)["event"] == ""
+    assert event_cells("", None, None, 1)["event"] == ""

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from helixfem.case import default_case
-from postprocess.summary import case_summary, eq6_plateau_torque, model_summary, traction_check
+from postprocess.summary import (
+    case_summary,
+    energy_balance,
+    eq6_plateau_torque,
+    model_summary,
+    traction_check,
+)
 
 
 def _unwinding_table(with_jumps: bool):
@@ -139,3 +145,36 @@ def test_model_summary_counts_events_and_measures_the_plateau():
     assert s["oscillation"]["amplitude"] == pytest.approx(0.002, rel=1e-2)
     assert s["perversion_travel"]["backtrack"] == 0.0
     assert s["perversion_travel"]["start"] == pytest.approx(1.0, abs=1e-9)
+
+
+def _path_table(torque_factor: float = 1.0):
+    """A stretch at n = 3 then an unwinding to −3, of E(n, z) = a(n − 1)² + b z² + c n z
+    with M = (1/2π) ∂E/∂n, T = ∂E/∂z exactly (times ``torque_factor``), and one snap at
+    n = 0 that drops E by 0.5 N·mm (the row there is the state after it)."""
+    a, b, c = 0.3, 1e-3, 2e-3
+    z = np.concatenate([np.linspace(100.0, 150.0, 21), np.full(60, 150.0)])
+    n = np.concatenate([np.full(21, 3.0), np.linspace(3.0, -3.0, 61)[1:]])
+    e = a * (n - 1) ** 2 + b * z**2 + c * n * z
+    torque = torque_factor * (2 * a * (n - 1) + c * z) / (2 * np.pi)
+    tension = 2 * b * z + c * n
+    snap = int(np.argmin(np.abs(n)))
+    e[snap:] -= 0.5
+    event = np.array([""] * n.size, dtype=object)
+    kind = np.array([""] * n.size, dtype=object)
+    event[snap], kind[snap] = "injection", "fold"
+    event[snap + 10], kind[snap + 10] = "absorption", "continuous"  # no snap: no cut
+    return {"n": n, "z": z, "torque": torque, "tension": tension, "energy": e,
+            "event": event, "event_kind": kind}
+
+
+def test_energy_balance_between_snaps_is_the_trapezoidal_rules_error():
+    """E is quadratic in (n, z) and M, T linear along each straight segment, so the
+    trapezoidal work is exact: the balance closes to round-off (1e-12 of the work) in
+    the two stretches the snap separates, the continuous event cuts nothing, and the
+    0.5 N·mm the snap releases is not counted. A torque 1 % too large (loads that are
+    not the energy's derivatives) shows up as ~1 % of the work."""
+    exact = energy_balance(_path_table())
+    assert exact["stretches"] == 2
+    assert exact["max_error"] <= 1e-12 * exact["total_work"]
+    wrong = energy_balance(_path_table(torque_factor=1.01))
+    assert 2e-3 < wrong["relative"] < 1e-2 + 1e-3

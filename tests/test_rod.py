@@ -399,6 +399,16 @@ def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
     work = np.pi * (t["torque"][i] + t["torque"][i - 1]) * (t["n"][i] - t["n"][i - 1])
     released = t["energy"][i - 1] + work - t["energy"][i]
     assert released > 0.01  # N·mm; a snap releases energy, the follower records it
+    # ... in rod.csv and the summary: from the critical state at the bracket's end
+    # instead of the last stable one, which the located bracket (≤ 1e-4 n0) makes the
+    # same to ~the work over it
+    assert s["injection"]["energy_released"] == pytest.approx(released, rel=1e-3)
+    assert s["injection"]["kind"] in ("fold", "bifurcation")
+    assert t["event_kind"][i] == s["injection"]["kind"]
+    # the state before: the critical one at the snap's n (a bifurcation) or the last
+    # stable one (a fold)
+    before = t["n"][i] if s["injection"]["kind"] == "bifurcation" else t["n"][i - 1]
+    assert t["n_before"][i] == pytest.approx(before, abs=1e-12)
 
     # the plateau: near the biphasic model's torque (5 %: the short rod's clamp layers
     # move it by 2.4 %), and oscillating once per turn (the fit resolves the period
@@ -416,3 +426,8 @@ def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
         seg = slice(a, b)
         w = np.sum(np.pi * (m[seg][1:] + m[seg][:-1]) * np.diff(n[seg]))
         assert e[seg][-1] - e[seg][0] == pytest.approx(w, rel=1e-3)
+    # the summary's measure of the same, over the whole path (the stretch too)
+    balance = s["energy_balance"]
+    snaps = sum(1 for k, ev in zip(t["event_kind"], t["event"], strict=True)
+                if ev and k != "continuous")
+    assert balance["stretches"] == snaps + 1 and balance["relative"] <= 1e-3
