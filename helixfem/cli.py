@@ -15,7 +15,9 @@ converged step.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -131,9 +133,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _terminate(signum, frame):
+    """SIGTERM (``kill PID``) stops a run the way Ctrl-C does: the step being written is
+    finished (solver.path), solve.json records the stop, and --resume continues."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     t0 = time.monotonic()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         if args.command == "mesh":
             code = cmd_mesh(args.case, overwrite=args.overwrite)

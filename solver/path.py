@@ -293,25 +293,33 @@ class PathError(RuntimeError):
         self.n, self.z, self.stage, self.result = n, z, stage, result
 
 
+#: the signals held back while a record is delivered: Ctrl-C, and SIGTERM (``kill``, a
+#: batch system's stop) when the program handles it (helixfem's command line turns it
+#: into the same interrupt as Ctrl-C)
+DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
 @contextlib.contextmanager
-def _sigint_deferred():
-    """Hold back Ctrl-C while a record is being delivered: the callbacks (which write
-    files) finish, then the interrupt is raised. Only the main thread gets signals."""
+def _interrupts_deferred():
+    """Hold back Ctrl-C (and a handled SIGTERM) while a record is being delivered: the
+    callbacks (which write files) finish, then the interrupt is raised. Only the main
+    thread gets signals; a signal ignored or left to the default action is left alone."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.getsignal(signal.SIGINT)
-    if not callable(previous):  # SIG_IGN / SIG_DFL: nothing to defer
-        yield
-        return
+    previous = {sig: signal.getsignal(sig) for sig in DEFERRED_SIGNALS}
+    previous = {sig: h for sig, h in previous.items() if callable(h)}
     caught = []
-    signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
+    for sig in previous:
+        signal.signal(sig, lambda signum, frame: caught.append((signum, frame)))
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         if caught:
-            previous(signal.SIGINT, caught[0])
+            signum, frame = caught[0]
+            previous[signum](signum, frame)
 
 
 @dataclass
@@ -397,7 +405,7 @@ def follow_path(
             record if keep_states else replace(record, x=None, x_previous=None))
         if record.event:
             result.events.append(record)
-        with _sigint_deferred():
+        with _interrupts_deferred():
             if on_step is not None:
                 on_step(record)
             if progress is not None:

@@ -568,6 +568,33 @@ def _ctrl_c_during_delivery():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
+def test_a_handled_sigterm_is_deferred_like_ctrl_c():
+    """``kill`` on the command line (helixfem.cli installs a SIGTERM handler that raises
+    KeyboardInterrupt): the record being delivered is written, then the run stops; the
+    handlers are restored."""
+    from helixfem.cli import _terminate
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        m = Chain(m=4, length=10.0)
+        controls = PathControls(initial_step=0.01, min_step=1e-4, max_step=0.01,
+                                z_scale=10.0)
+        written = []
+
+        def on_step(record):
+            if record.step == 2:
+                os.kill(os.getpid(), signal.SIGTERM)
+            written.append(record.step)
+
+        with pytest.raises(KeyboardInterrupt):
+            follow_path(m, [(1.0, 10.0), (1.0, 12.0)], controls, on_step=on_step,
+                        linear_solver="superlu")
+        assert written == [0, 1, 2]
+        assert signal.getsignal(signal.SIGTERM) is _terminate
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 # --------------------------------------------------------------------------- pieces
 
 

@@ -116,6 +116,27 @@ def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
             np.abs(ref[col])) + 1e-300, err_msg=col)
 
 
+def test_sigterm_stops_the_solve_like_ctrl_c(tmp_path):
+    """``kill PID`` (SIGTERM) on a running solve: exit status 130 with the interrupted
+    message, solve.json says 'interrupted', and the files are valid for --resume."""
+    import json
+
+    case = make_case(tmp_path / "case")
+    proc = subprocess.Popen(solve_cmd(case), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while rows(case) < 3 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert proc.poll() is None, "the run ended before it could be stopped"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "--resume" in err
+    solve = json.loads((case / "results" / "solve.json").read_text())
+    assert solve["stopped"] == "interrupted" and solve["steps"] >= 3
+    assert_files_valid(case)
+
+
 def test_history_has_the_contact_gap(reference):
     # the 1.5-coil helix stretched to z/L = 0.35: its coils stay clear of each other
     _, ref = reference
