@@ -243,6 +243,12 @@ class SolverSpec:
         "quadratic (plus the curvature fitted to the previous state; a resumed run is "
         "bit-for-bit only if the checkpoint keeps that state)",
         check=lambda x: x in ("linear", "quadratic"), allowed="'linear' or 'quadratic'")
+    snap_iterations: int = _key(
+        20000,
+        "iteration budget of a snap's energy descent (the coarse fig3 rod's injection took "
+        "more than 6 000; a descent stopped by the budget or interrupted resumes from its "
+        "last saved iterate with --resume, with a new budget)",
+        check=lambda x: 1 <= x <= 10**7, allowed="an integer in [1, 10000000]")
 
 
 @dataclass(frozen=True)

@@ -127,7 +127,8 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
     controls = controls_from_case(
         case, predictor=getattr(case.solver, "predictor", "quadratic"),
         newton=NewtonControls(tolerance=case.solver.tolerance,
-                              max_iterations=case.solver.max_iterations))
+                              max_iterations=case.solver.max_iterations,
+                              descent_iterations=case.solver.snap_iterations))
     csv_path, pvd_path = results / "rod.csv", results / "rod.pvd"
     history = HistoryFile(csv_path, ROD_COLUMNS)
     frames: list[tuple[float, str]] = []

@@ -180,7 +180,8 @@ def controls_from_case(case, **overrides) -> PathControls:
         predictor=getattr(s, "predictor", "linear"),
         segment_max_steps=caps,
         newton=NewtonControls(tolerance=s.tolerance, max_iterations=s.max_iterations,
-                              stall_iterations=STALL_ITERATIONS),
+                              stall_iterations=STALL_ITERATIONS,
+                              descent_iterations=getattr(s, "snap_iterations", 20000)),
     )
     base.update(overrides)
     return PathControls(**base)
@@ -678,10 +679,12 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         linear_solver, start=saved,
         on_accept=None if store is None else (
             lambda x, e: store.save(state.step, n_new, z_new, x, e)))
+    if outcome is None:
+        # the store keeps the descent's last iterate: a run stopped here (the descent's
+        # budget spent) resumes it with a new budget
+        return None
     if store is not None:
         store.clear()
-    if outcome is None:
-        return None
     x_before = res.x if kind == "bifurcation" else state.x
     loads_before = model.loads(x_before, g_from)
     g_after = outcome.result.gradient

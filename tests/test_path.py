@@ -793,3 +793,27 @@ def test_a_bifurcation_snap_interrupted_during_its_relaxation_resumes_past_it():
         ev.event_info["energy_released"], abs=1e-11)
     assert store.saves < full_store.saves - 1
     assert store.load(first[-1].step, ev.n, ev.z, m.n_dofs) is None
+
+
+def test_a_failed_snap_leaves_its_last_iterate_in_the_store(monkeypatch):
+    """A snap whose descent ends without a stable state (its budget spent: here every
+    descent saves one iterate, then gives up) makes the follower stop, but the store
+    keeps the iterate, so that --resume continues that descent with a new budget
+    (``[solver] snap_iterations``) instead of starting it again."""
+    import solver.path as path_module
+
+    def failing(model, x, *args, on_accept=None, **kw):
+        on_accept(x, float(model.energy(x)))
+        return None
+
+    monkeypatch.setattr(path_module, "snap_to_stable", failing)
+    m = Truss()
+    store = DescentStore()
+    delivered = []
+    with pytest.raises(PathError):
+        follow_path(m, [(0.0, m.h), (0.0, -1.5 * m.h)], TRUSS_CONTROLS,
+                    on_step=delivered.append, linear_solver="superlu",
+                    descent_store=store)
+    step, n, z, _x = store._saved
+    assert step == delivered[-1].step
+    assert store.load(step, n, z, m.n_dofs) is not None
