@@ -353,7 +353,10 @@ _CAPTIONS = {
     "phase_diagram.png": "Biphasic phase diagram (kirchhoff stage).",
     "biphasic_profiles.png": "Biphasic profiles (kirchhoff stage).",
     "states.png": "The FE rod at the states of the paper's Fig. 3 insets (red: natural "
-                  "handedness, blue: inverted).",
+                  "handedness, blue: inverted). The short red stretches next to a clamp "
+                  "in the mixed and inverted states are the clamps' boundary layers (a "
+                  "clamp holds the natural helix's end frame): part of α, not counted as "
+                  "perversions (mesh.rodgeometry.clamped_rod_chirality).",
     "unwinding.gif": "The whole protocol (FE), coloured by handedness.",
 }
 
