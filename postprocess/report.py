@@ -214,6 +214,8 @@ def _comparison_rows(summary: dict) -> list[list]:
         ("energy balance between snaps: largest |ΔE − ∫(2πM dn + T dz)| (N·mm)",
          ("energy_balance", "max_error")),
         ("the same relative to Σ|work| of its stretch", ("energy_balance", "relative")),
+        ("the same over the unwinding alone (relative)",
+         ("energy_balance_unwinding", "relative")),
     ]
     return [[html.escape(label)] + [_fmt(get(k, *path)) for k, _ in keys]
             for label, path in quantities], [name for _, name in keys]

@@ -266,6 +266,11 @@ def model_summary(table: dict | None, z_final: float, n0: float,
         "absorption": _snap(table, rows, "absorption", continuous),
         "events": _event_counts(table, rows),
         "energy_balance": None if continuous else energy_balance(table),
+        # the same over the unwinding alone: the stretch's large steps in z dominate the
+        # whole path's figure (fig3c: 2.2e-3 of its work against 2.6e-5 in the unwinding)
+        "energy_balance_unwinding": None if continuous else energy_balance(
+            {k: v[rows] for k, v in table.items() if hasattr(v, "__len__")
+             and len(v) == len(table["n"])}),
         # the biphasic model is an infinite rod: its plateau has no once-per-turn term
         "oscillation": (torque_oscillation(np.asarray(table["n"], dtype=float)[rows][mixed],
                                            torque[mixed])

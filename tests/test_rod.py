@@ -431,3 +431,4 @@ def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
     snaps = sum(1 for k, ev in zip(t["event_kind"], t["event"], strict=True)
                 if ev and k != "continuous")
     assert balance["stretches"] == snaps + 1 and balance["relative"] <= 1e-3
+    assert s["energy_balance_unwinding"]["relative"] <= balance["relative"]
