@@ -121,9 +121,14 @@ def _draw(plotter, surface, camera: _Camera, text: str) -> np.ndarray:
 def render_states(results: Path, frames: list[tuple[float, str]], history: dict,
                   snapshots: list[tuple[str, int]], out: Path, z_max: float,
                   width: float) -> list[Path]:
-    """One PNG per snapshot, plots/state_<k>_<label>.png; returns the paths."""
+    """One PNG per snapshot, plots/state_<k>_<label>.png; returns the paths. The
+    state_*.png of an earlier post-processing are removed first: the snapshots of a run
+    that went on are others (an 'end of the path' becomes 'mid-plateau'), and a stale
+    picture beside the new ones would be taken for a state of this run."""
     from PIL import Image
 
+    for old in out.glob("state_*.png"):
+        old.unlink()
     camera = _Camera(z_max, width)
     plotter = _plotter(camera)
     steps = np.asarray(history["step"], dtype=float).astype(int)

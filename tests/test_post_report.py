@@ -120,6 +120,9 @@ def build_case_dir(root, *, with_fe=True, collapse_last=True):
 def posted(tmp_path_factory):
     root = tmp_path_factory.mktemp("post") / "case"
     cdir, case, truth = build_case_dir(root)
+    # a picture left by an earlier post of the same run, when it had got less far
+    cdir.plots.mkdir(parents=True, exist_ok=True)
+    (cdir.plots / "state_3_end_of_the_path.png").write_bytes(b"stale")
     written = postprocess_case(case, cdir)
     return cdir, case, truth, written
 
@@ -135,6 +138,9 @@ def test_every_output_is_written(posted):
     # the six insets of Fig. 3 (natural, stretched, after injection, mid-plateau,
     # before absorption, inverted)
     assert len([p for p in written if p.name.startswith("state_")]) == 6
+    # and only those: the earlier post's 'end of the path' is gone
+    assert sorted(p.name for p in cdir.plots.glob("state_*.png")) == sorted(
+        p.name for p in written if p.name.startswith("state_"))
     from PIL import Image
 
     with Image.open(cdir.plots / "unwinding.gif") as gif:
