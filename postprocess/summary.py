@@ -118,10 +118,19 @@ def _snap(table: dict, rows: np.ndarray, kind: str, continuous: bool) -> dict:
     out = {"n": n, "torque_jump": _none_if_nan(jump), "torque_before": _none_if_nan(m_before),
            "torque_after": m_after}
     if not continuous:
-        kind = table.get("event_kind")
-        out["kind"] = str(kind[i]) if kind is not None and str(kind[i]) else None
+        out["kind"] = _text(table, "event_kind")[i] or None
         out["energy_released"] = _none_if_nan(_cell(table, "energy_released", i))
     return out
+
+
+def _text(table: dict, column: str) -> np.ndarray:
+    """A text column as strings, '' where empty (a column with no text at all reads as
+    NaN numbers, postprocess.tables) or missing."""
+    v = table.get(column)
+    if v is None:
+        return np.full(len(table["n"]), "", dtype=object)
+    return np.array(["" if c is None or (isinstance(c, float) and math.isnan(c)) else str(c)
+                     for c in v], dtype=object)
 
 
 def _cell(table: dict, column: str, i: int) -> float:
@@ -146,13 +155,7 @@ def energy_balance(table: dict) -> dict | None:
                      for c in ("n", "z", "torque", "tension", "energy"))
     if n.size < 2:
         return None
-    ev = table.get("event")
-    kind = table.get("event_kind")
-    snap = np.zeros(n.size, dtype=bool)
-    if ev is not None:
-        for i in range(n.size):
-            k = str(kind[i]) if kind is not None else ""
-            snap[i] = bool(str(ev[i])) and k != "continuous"
+    snap = (_text(table, "event") != "") & (_text(table, "event_kind") != "continuous")
     work = np.pi * (m[:-1] + m[1:]) * np.diff(n) + 0.5 * (t[:-1] + t[1:]) * np.diff(z)
     diff = np.diff(e) - work
     ok = ~snap[1:] & np.isfinite(diff)
