@@ -181,7 +181,8 @@ def controls_from_case(case, **overrides) -> PathControls:
         segment_max_steps=caps,
         newton=NewtonControls(tolerance=s.tolerance, max_iterations=s.max_iterations,
                               stall_iterations=STALL_ITERATIONS,
-                              descent_iterations=getattr(s, "snap_iterations", 20000)),
+                              descent_iterations=getattr(s, "snap_iterations",
+                                                         NewtonControls.descent_iterations)),
     )
     base.update(overrides)
     return PathControls(**base)
