@@ -8,7 +8,9 @@ From the node positions x (N, 3), mm, of a RodMesh in any configuration:
   decomposition D = Q S, d1, d2 = columns of Q, d3 = d1 × d2); in the natural state it
   is the Frenet frame (N, B, T) of the helix;
 - the local handedness is the sign of the winding of the centerline about the helix
-  axis (the z axis, which the clamps fix), relative to the natural chirality.
+  axis, relative to the natural chirality: about the z axis (which the clamps fix), or,
+  for the clamped rods, about the local helix axis (:func:`clamped_rod_axis`), which in
+  the inverted state can lie off z.
 
 Why the winding and not the torsion. The winding rate w(s) = x y' − y x' = ρ² dφ/ds
 (the axial component of r × dr/ds, mm) needs only first derivatives of the centerline,
@@ -46,6 +48,8 @@ __all__ = [
     "section_centerline",
     "section_frames",
     "winding_rate",
+    "local_axis",
+    "clamped_rod_axis",
     "polyline_arclength",
     "chirality_of_centerline",
     "rod_chirality",
@@ -172,11 +176,68 @@ def polyline_arclength(points: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(seg)])
 
 
-def winding_rate(s: np.ndarray, centerline: np.ndarray) -> np.ndarray:
-    """w(s) = x dy/ds − y dx/ds = ρ² dφ/ds, mm, at each station (second-order differences)."""
+def winding_rate(s: np.ndarray, centerline: np.ndarray,
+                 axis: np.ndarray | None = None) -> np.ndarray:
+    """w(s) = (x − a_x) dy/ds − (y − a_y) dx/ds = ρ² dφ/ds, mm, at each station: the
+    winding about the vertical line through the axis point a(s) (m, 2) mm, the z axis
+    when ``axis`` is None (second-order differences)."""
     c = np.asarray(centerline, dtype=float)
     dc = np.gradient(c, np.asarray(s, dtype=float), axis=0)
-    return c[:, 0] * dc[:, 1] - c[:, 1] * dc[:, 0]
+    a = np.zeros((c.shape[0], 2)) if axis is None else np.asarray(axis, dtype=float)
+    return (c[:, 0] - a[:, 0]) * dc[:, 1] - (c[:, 1] - a[:, 1]) * dc[:, 0]
+
+
+def local_axis(s: np.ndarray, centerline: np.ndarray, window: float) -> np.ndarray:
+    """The helix axis's (x, y) near each station (m, 2), mm: the mean of the centerline
+    over the arclength window [a, a + window] centred on the station and shifted to lie
+    inside the rod (the whole rod if it is shorter).
+
+    Why: the clamps hold the rod's ends on a circle about the z axis, but a helix whose
+    radius differs from the clamps' can have its axis off z. On the Kirchhoff rod of the
+    paper's rod at n = −8.5 (z/L = 0.82) the inverted helix lay entirely on one side of
+    z (y from 0 to 5.1 mm, the clamps at x = ±3.9): z passed outside the coils, the
+    winding about it changed sign twice per turn and α flickered between 0.06 and 0.30
+    from one state to the next. The mean over a window of length W of a helix of turn
+    length P is its axis offset by ρ|sin(πW/P)/(πW/P)|, less than ρ whenever
+    W ≥ P/2: the point stays inside the coil and the sign of the winding about it is
+    the handedness. A natural coil's length is such a window for every state of the
+    unwinding (a turn of either phase is 1–1.4 natural coils)."""
+    s = np.asarray(s, dtype=float)
+    c = np.asarray(centerline, dtype=float)[:, :2]
+    span = s[-1] - s[0]
+    width = min(float(window), span)
+    if width <= 0:
+        return c.copy()
+    # ∫ c ds, trapezoidal: the window mean is a difference of this primitive
+    prim = np.concatenate([np.zeros((1, 2)),
+                           np.cumsum(0.5 * (c[1:] + c[:-1]) * np.diff(s)[:, None], axis=0)])
+    lo = np.clip(s - 0.5 * width, s[0], s[-1] - width)
+    hi = lo + width
+    mean = [(np.interp(hi, s, prim[:, k]) - np.interp(lo, s, prim[:, k])) / width
+            for k in range(2)]
+    return np.stack(mean, axis=1)
+
+
+def clamped_rod_axis(s: np.ndarray, centerline: np.ndarray, window: float) -> np.ndarray:
+    """The axis (m, 2), mm, about which a rod clamped on the z axis winds: the local axis
+    (:func:`local_axis`) in the interior, tapered linearly to the z axis over the half
+    window next to each end.
+
+    Why the taper: the clamps hold the ends on a circle about z and the rod leaves them
+    winding about z, while the one-coil mean next to a clamp is biased by the boundary
+    layer, which is not a turn of one helix (4.5 mm off z at the ends of the inverted
+    paper's rod, 2.9 mm in its interior). Without the taper the boundary layers'
+    natural-handed runs came and went between neighbouring states (α jumped by up to
+    0.06 on the Kirchhoff rod of fig3, 72 elements per coil); with it the largest jump
+    between neighbouring states is 0.005 in the mixed and 0.004 in the inverted state,
+    as smooth as the winding about z was where z lies inside the coils."""
+    a = local_axis(s, centerline, window)
+    s = np.asarray(s, dtype=float)
+    half = 0.5 * min(float(window), s[-1] - s[0])
+    if half <= 0:
+        return a
+    weight = np.clip(np.minimum(s - s[0], s[-1] - s) / half, 0.0, 1.0)
+    return a * weight[:, None]
 
 
 def _runs(s: np.ndarray, w: np.ndarray, h: np.ndarray):
@@ -235,7 +296,8 @@ def _filter_short(runs, min_length: float):
 
 def chirality_of_centerline(s: np.ndarray, centerline: np.ndarray, natural_chirality: int,
                             length: float, *, min_length: float | None = None,
-                            tolerance: float | None = None) -> Chirality:
+                            tolerance: float | None = None,
+                            axis: np.ndarray | None = None) -> Chirality:
     """Handedness along a centerline given at stations s (m,), mm, ascending.
 
     The Kirchhoff rod calls this with its node positions (s from
@@ -247,13 +309,16 @@ def chirality_of_centerline(s: np.ndarray, centerline: np.ndarray, natural_chira
                        DEFAULT_MIN_LENGTH·L); shorter runs are spurious and absorbed.
     tolerance          |w| at or below which a station is undecided (0), mm (default
                        1e-9·L: only a centerline on the axis, to rounding).
+    axis               (m, 2) mm: the (x, y) of the vertical axis to wind about at each
+                       station (:func:`local_axis`, :func:`clamped_rod_axis`); None:
+                       the z axis.
 
     alpha is the natural-handed length over L (undecided parts count as not natural);
     a perversion is each change between +1 and −1 runs, and the middle of an undecided
     run longer than min_length that separates opposite handedness.
     """
     s = np.asarray(s, dtype=float)
-    w = winding_rate(s, centerline) * float(natural_chirality)
+    w = winding_rate(s, centerline, axis) * float(natural_chirality)
     tol = 1e-9 * length if tolerance is None else tolerance
     h = np.where(w > tol, 1, np.where(w < -tol, -1, 0))
     min_len = DEFAULT_MIN_LENGTH * length if min_length is None else min_length
@@ -303,9 +368,12 @@ def clamped_rod_chirality(s: np.ndarray, centerline: np.ndarray, natural_chirali
     clamp keeps the natural winding sense in every state (measured on the Kirchhoff
     rod of the paper's rod); with the default filter those boundary layers would count
     as two extra perversions and an injection would read 0 → 2. They do belong to α
-    (the natural-handed length)."""
-    local = chirality_of_centerline(s, centerline, natural_chirality, length)
+    (the natural-handed length). The winding is taken about the local helix axis
+    (:func:`clamped_rod_axis`: the centerline's mean over one coil, tapered to z at the
+    clamps), not about z: an inverted helix's axis can leave z (:func:`local_axis`)."""
+    axis = clamped_rod_axis(s, centerline, coil_length)
+    local = chirality_of_centerline(s, centerline, natural_chirality, length, axis=axis)
     turns = chirality_of_centerline(s, centerline, natural_chirality, length,
-                                    min_length=coil_length)
+                                    min_length=coil_length, axis=axis)
     return Chirality(alpha=local.alpha, perversions=turns.perversions,
                      s_over_L=local.s_over_L, handedness=local.handedness)

@@ -102,8 +102,10 @@ class PathControls:
     jump_tolerance                      largest relative mismatch of energy change and
                                         reactions' work in a step (see _jumped).
     release_tolerance                   a snap that releases less than this fraction of
-                                        the energy and keeps the perversion count is
-                                        reported as a regular step (no event).
+                                        the energy (plus the uncertainty of the work
+                                        over the bracket, see _no_jump) and keeps the
+                                        perversion count is reported as a regular step
+                                        (no event).
     segment_max_steps                   per segment of the path, its largest step
                                         (replacing max_step there); () for max_step
                                         everywhere.
@@ -645,12 +647,21 @@ def _jumped(state: _State, res: NewtonResult, blocks: FreeBlocks,
 
 
 def _no_jump(info: dict, controls: PathControls) -> bool:
-    """A descent that released no energy (≤ release_tolerance of the energy, 1e-9 by
-    default: round-off of the energies and of the first-order work is ~1e-12 of them)
-    and kept the number of perversions did not snap."""
+    """A descent that kept the number of perversions and released no more energy than
+    can be told from zero did not snap. That is release_tolerance of the energy (1e-9
+    by default: round-off of the energies and of the work is ~1e-12 of them) plus the
+    uncertainty of the trapezoidal work over the bracket, half the difference of its
+    left and right rules, ½|Δg_c·Δx_c| (``work_uncertainty``). Why the second term:
+    approaching a fold M(n) bends like √(n_f − n), the trapezoid's error grows, and on
+    the 3D fig3 rod past the absorption (E = 10.66 N·mm, steps of 6e-4 turn) every
+    descent that found the same branch again 'released' 1.1–1.3e-8 N·mm, just above
+    1e-9·E, against an uncertainty of ~7e-8: a dozen 'snaps' in a row were recorded.
+    A real snap releases a finite energy while the uncertainty vanishes with the
+    located bracket (the injection: 0.5 N·mm against 3e-4)."""
     scale = max(abs(info["energy_before"]), abs(info["energy_after"]), abs(info["work"]))
+    limit = controls.release_tolerance * scale + info.get("work_uncertainty", 0.0)
     return (info["perversions_before"] == info["perversions_after"]
-            and info["energy_released"] <= controls.release_tolerance * scale)
+            and info["energy_released"] <= limit)
 
 
 def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, arc_new,
@@ -696,8 +707,10 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     # O(Δ²) ~ 1e-9·E there (measured on the ci rod's mixed state, Δn ~ 1e-4), above
     # release_tolerance, and each was reported as a 'snap'. For a real snap Δx_c is the
     # located bracket, and the jump of g_c across it changes the work negligibly.
-    work = (0.5 * float((g_from[c] + g_after[c]) @ (outcome.x[c] - x_before[c]))
-            if kind == "fold" else 0.0)
+    dx_c = outcome.x[c] - x_before[c]
+    work = 0.5 * float((g_from[c] + g_after[c]) @ dx_c) if kind == "fold" else 0.0
+    # half the difference of the left and right rules (_no_jump)
+    uncertainty = 0.5 * abs(float((g_after[c] - g_from[c]) @ dx_c)) if kind == "fold" else 0.0
     chi_b, chi_a = model.chirality(x_before), model.chirality(outcome.x)
     n_lo, z_lo = segments.point(stage, arc)
     info = dict(
@@ -709,7 +722,7 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         energy_after=outcome.result.energy,
         torque_after=loads_after.torque, tension_after=loads_after.tension,
         alpha_after=chi_a.alpha, perversions_after=len(chi_a.perversions),
-        work=work,
+        work=work, work_uncertainty=uncertainty,
         energy_released=e_from + work - outcome.result.energy,
         n_lo=n_lo, z_lo=z_lo, n_hi=n_new, z_hi=z_new,
         descent_iterations=outcome.iterations, descent_rounds=outcome.rounds,

@@ -324,6 +324,9 @@ def test_truss_limit_point_snap():
           f"released {info['energy_released']:.9g} vs exact {released_exact:.9g} "
           f"(bound {bound:.2g}); descent {info['descent_iterations']} iterations")
     assert abs(info["energy_released"] - released_exact) <= bound
+    # the work's uncertainty over the bracket is of the same size as that bound, far
+    # below the release: the snap is told from a step along the branch (_no_jump)
+    assert 0 < info["work_uncertainty"] <= bound < 1e-2 * info["energy_released"]
     assert info["energy_after"] == pytest.approx(energy(far(ev.z), ev.z), abs=1e-12)
     assert info["alpha_before"] == 1.0 and info["alpha_after"] == 0.0
 
@@ -817,3 +820,23 @@ def test_a_failed_snap_leaves_its_last_iterate_in_the_store(monkeypatch):
     step, n, z, _x = store._saved
     assert step == delivered[-1].step
     assert store.load(step, n, z, m.n_dofs) is not None
+
+
+def test_a_release_within_the_works_uncertainty_is_no_snap():
+    """_no_jump: a descent that found the same branch again near a fold 'releases' the
+    trapezoidal work's error. Figures of the 3D fig3 rod past its absorption (E = 10.66
+    N·mm, released 1.2e-8 N·mm, above 1e-9·E, within the bracket's uncertainty
+    ½|Δg_c·Δx_c| = 6.7e-8): no snap. The injection (0.5 N·mm against 2.7e-4), or the
+    same small release with a changed perversion count, are snaps."""
+    from solver.path import _no_jump
+
+    controls = PathControls()
+    near_fold = dict(energy_before=10.661932, energy_after=10.662119, work=1.87e-4,
+                     energy_released=1.2e-8, work_uncertainty=6.7e-8,
+                     perversions_before=0, perversions_after=0)
+    assert _no_jump(near_fold, controls)
+    assert not _no_jump({**near_fold, "work_uncertainty": 0.0}, controls)
+    assert not _no_jump({**near_fold, "perversions_after": 1}, controls)
+    injection = dict(energy_before=8.30, energy_after=7.80, work=8e-4, energy_released=0.4987,
+                     work_uncertainty=2.7e-4, perversions_before=0, perversions_after=1)
+    assert not _no_jump({**injection, "perversions_after": 0}, controls)

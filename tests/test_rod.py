@@ -387,6 +387,13 @@ def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
     assert s["events"] == {"absorption": 1, "injection": 1}
     assert t["n"][rows][-1] == pytest.approx(-case.geometry.coils)
 
+    # α in the inverted state changes smoothly from one state to the next: the inverted
+    # helix's axis leaves z, and about z (0.106) or about the untapered one-coil mean
+    # (0.077) its clamp layers came and went; about mesh.rodgeometry.clamped_rod_axis
+    # the largest change is 0.008 (measured), asserted 0.02
+    inverted = rows[np.array(states) == "-"]
+    assert np.max(np.abs(np.diff(t["alpha"][inverted]))) < 0.02
+
     # the perversion enters at the turned (top) clamp and travels down, monotonically
     travel = s["perversion_travel"]
     assert travel["start"] > 0.6 and travel["end"] < 0.3

@@ -17,6 +17,9 @@ from mesh.rodgeometry import (
     DEFAULT_MIN_LENGTH,
     Chirality,
     chirality_of_centerline,
+    clamped_rod_axis,
+    clamped_rod_chirality,
+    local_axis,
     node_handedness,
     polyline_arclength,
     rod_chirality,
@@ -171,6 +174,77 @@ def test_straight_ends_are_undecided_and_a_straight_rod_has_no_hand():
     axis = np.stack([np.zeros(100), np.zeros(100), np.linspace(0, 10, 100)], 1)
     ch = chirality_of_centerline(axis[:, 2], axis, 1, 10.0)
     assert ch.alpha == 0.0 and ch.perversions == () and np.all(ch.handedness == 0)
+
+
+# ---------------------------------------------------------------------------- off-axis
+
+COIL = 2 * math.pi * ELL  # arclength of one turn of the test helix
+
+
+@pytest.mark.parametrize("offset", [5.0, 8.0])
+def test_helix_off_the_z_axis_keeps_its_hand_about_its_own_axis(offset):
+    """A helix whose axis is offset from z by more than its radius R = 3.9 mm (as the
+    inverted helix of the clamped paper's rod is, by 2.9 mm at a radius of 2.3 mm): the
+    winding about z changes sign twice per turn, so α < 0.9 and a dozen 'perversions';
+    about the local axis (the mean over one turn) it is natural everywhere."""
+    pts = helix(LENGTH) + [offset, 0.0, 0.0]
+    s = polyline_arclength(pts)
+    about_z = chirality_of_centerline(s, pts, 1, s[-1])
+    assert about_z.alpha < 0.9 and len(about_z.perversions) >= 10
+    local = chirality_of_centerline(s, pts, 1, s[-1], axis=local_axis(s, pts, COIL))
+    assert local.alpha == 1.0 and local.perversions == ()
+    assert np.all(local.handedness == 1)
+
+
+@pytest.mark.parametrize("turns", [0.5, 1.0, 1.4])
+def test_local_axis_error_is_the_window_sinc(turns):
+    """The mean of a helix over a window of W = f turns lies at ρ|sin(πf)/(πf)| from its
+    axis (2/π ρ for half a turn, 0 for one, 0.22 ρ for 1.4): inside the coil for every
+    f ≥ 1/2, which is what keeps the winding's sign. Asserted to 1e-3 ρ, the
+    trapezoidal primitive's error at 1000 stations per six turns being ~1e-4 ρ."""
+    pts = helix(LENGTH) + [5.0, -2.0, 0.0]
+    s = polyline_arclength(pts)
+    a = local_axis(s, pts, turns * COIL)
+    dist = np.hypot(a[:, 0] - 5.0, a[:, 1] + 2.0)
+    expected = abs(math.sin(math.pi * turns) / (math.pi * turns))
+    assert np.max(dist) / R == pytest.approx(expected, abs=1e-3)
+
+
+def test_clamped_rod_axis_is_z_at_the_clamps_and_the_local_axis_inside():
+    """The clamped rods' axis: z at both ends, the one-coil mean from half a coil in,
+    linear between; for a helix about z the same as z everywhere (so the clamped
+    chirality of a natural helix is natural throughout)."""
+    pts = helix(LENGTH) + [1.5, 0.0, 0.0]
+    s = polyline_arclength(pts)
+    a = clamped_rod_axis(s, pts, COIL)
+    mean = local_axis(s, pts, COIL)
+    assert np.allclose(a[[0, -1]], 0.0)
+    inner = (s >= 0.5 * COIL) & (s <= s[-1] - 0.5 * COIL)
+    assert np.allclose(a[inner], mean[inner])
+    quarter = np.argmin(np.abs(s - 0.25 * COIL))
+    assert np.allclose(a[quarter], mean[quarter] * s[quarter] / (0.5 * COIL))
+    on_z = helix(LENGTH)
+    assert np.allclose(clamped_rod_axis(s, on_z, COIL), 0.0, atol=1e-3 * R)
+    ch = clamped_rod_chirality(s, on_z, 1, s[-1], COIL)
+    assert ch.alpha == 1.0 and ch.perversions == ()
+
+
+@pytest.mark.parametrize("frac", [0.15, 0.5, 0.8])
+def test_perverted_helix_off_the_z_axis(frac):
+    """The perverted helix moved 5 mm off z: about z its α is wrong (0.27 instead of
+    0.20 at s_p = 0.8 L); about the local axis the perversion is at s_p and α is
+    (L − s_p)/L, to the same 0.1 h as on the axis (test_perverted_helix)."""
+    s_p = frac * LENGTH
+    pts = perverted_helix(LENGTH, s_p, width=2.0) + [5.0, 0.0, 0.0]
+    s = polyline_arclength(pts)
+    L = s[-1]
+    h = LENGTH / 2000
+    ch = chirality_of_centerline(s, pts, 1, L, axis=local_axis(s, pts, COIL))
+    assert len(ch.perversions) == 1
+    assert ch.perversions[0] * L == pytest.approx(s_p, abs=0.1 * h)
+    assert ch.alpha == pytest.approx((L - s_p) / L, abs=0.1 * h / L)
+    if frac == 0.8:
+        assert abs(chirality_of_centerline(s, pts, 1, L).alpha - (L - s_p) / L) > 0.05
 
 
 # ---------------------------------------------------------------------------- FE mesh
