@@ -118,6 +118,15 @@ def plot_chirality(case, tables: dict, out: Path) -> Path:
             if str(fe["event"][i]):
                 for ax in (ax_a, ax_s):
                     ax.axvline(fe["n"][i], color=STYLE["fe"]["color"], lw=0.6, ls=":")
+    # mesh.rodgeometry.clamped_rod_chirality counts a perversion only between runs of at
+    # least one coil: within a coil of a clamp it merges with the clamp's layer, and the
+    # count's drop there is the absorption (the track ends on this line)
+    coil = 1.0 / max(abs(g.coils), 1.0)
+    for level in (coil, 1.0 - coil):
+        ax_s.axhline(level, color="0.5", lw=0.8, ls="--")
+    ax_s.text(0.99, coil + 0.02, "one coil from a clamp: a perversion nearer\nthan this "
+              "merges with the clamp's layer (absorbed)", transform=ax_s.get_yaxis_transform(),
+              fontsize=7, color="0.35", ha="right", va="bottom")
     ax_s.set_ylabel("perversion position s/L\n(0: bottom clamp, 1: top clamp)")
     ax_s.set_ylim(-0.05, 1.05)
     ax_s.set_xlabel("winding number n (turns)")
