@@ -196,7 +196,7 @@ def local_axis(s: np.ndarray, centerline: np.ndarray, window: float) -> np.ndarr
     radius differs from the clamps' can have its axis off z. On the Kirchhoff rod of the
     paper's rod at n = −8.5 (z/L = 0.82) the inverted helix lay entirely on one side of
     z (y from 0 to 5.1 mm, the clamps at x = ±3.9): z passed outside the coils, the
-    winding about it changed sign twice per turn and α flickered between 0.06 and 0.30
+    winding about it changed sign twice per turn and α flickered between 0.06 and 0.32
     from one state to the next. The mean over a window of length W of a helix of turn
     length P is its axis offset by ρ|sin(πW/P)/(πW/P)|, less than ρ whenever
     W ≥ P/2: the point stays inside the coil and the sign of the winding about it is

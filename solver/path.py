@@ -655,9 +655,9 @@ def _no_jump(info: dict, controls: PathControls) -> bool:
     approaching a fold M(n) bends like √(n_f − n), the trapezoid's error grows, and on
     the 3D fig3 rod past the absorption (E = 10.66 N·mm, steps of 6e-4 turn) every
     descent that found the same branch again 'released' 1.1–1.3e-8 N·mm, just above
-    1e-9·E, against an uncertainty of ~7e-8: a dozen 'snaps' in a row were recorded.
-    A real snap releases a finite energy while the uncertainty vanishes with the
-    located bracket (the injection: 0.5 N·mm against 3e-4)."""
+    1e-9·E, against an uncertainty of ~7e-8: eight such 'snaps' were recorded. A real
+    snap releases a finite energy while the uncertainty vanishes with the located
+    bracket (the truss's fold of tests/test_path.py: below 1 % of its release)."""
     scale = max(abs(info["energy_before"]), abs(info["energy_after"]), abs(info["work"]))
     limit = controls.release_tolerance * scale + info.get("work_uncertainty", 0.0)
     return (info["perversions_before"] == info["perversions_after"]
