@@ -9,6 +9,9 @@
         the helix axis by --angle rad (clamps kept): the residual per iteration, each
         step's components along the lowest eigenvectors of H_ff at the state, and the
         rest, with the exact tangent throughout.
+    python benchmarks/newton.py variants CASE_DIR CHECKPOINT [--steps 10]
+        The path followed for --steps converged steps from a run's checkpoint, with and
+        without the section rotations.
 
 All on the paper's rod (helixfem.case.default_case()) at the MeshSpec defaults unless
 stated. Wall-clock figures depend on the load of the (shared) machine: the load
@@ -473,6 +476,56 @@ def bench_creep(args):
               + f"   {np.linalg.norm(step - v @ comp):.3e}")
 
 
+class _Enough(Exception):
+    pass
+
+
+def bench_variants(args):
+    """The same path steps from one checkpoint with and without the section rotations
+    (the FE solvers' update, solver.chart.section_rotation_move) side by side: Newton
+    iterations, n reached, events and wall time per variant."""
+    from dataclasses import replace
+
+    from helixfem.case import load_case
+    from solver.output import read_checkpoint
+    from solver.path import controls_from_case, follow_path, waypoints_from_case
+    from solver.run import load_or_build_mesh, record_from_arrays
+
+    case = load_case(args.case / "case.toml")
+
+    class _Dir:  # load_or_build_mesh only needs .mesh
+        mesh = args.case / "mesh"
+
+    rod = FERod(load_or_build_mesh(case, _Dir, print), case.geometry, case.material,
+                case.solver.quadrature_order)
+    start = record_from_arrays(read_checkpoint(args.checkpoint))
+    base = controls_from_case(case)
+    print(f"{rod.n_dofs} dofs, from step {start.step} at n = {start.n:.5f}, "
+          f"{args.steps} steps per variant  [{_load()}]")
+    print(f"{'section rotations':>18s} {'iterations':>11s} {'n reached':>10s} "
+          f"{'events':>7s} {'wall s':>8s}")
+    for rotations in (False, True):
+        controls = replace(base, newton=replace(base.newton, retract=rotations))
+        records = []
+
+        def on_step(r, records=records):
+            records.append(r)
+            if len(records) >= args.steps:
+                raise _Enough
+
+        t = time.perf_counter()
+        try:
+            follow_path(rod, waypoints_from_case(case), controls, on_step=on_step,
+                        start=start, linear_solver=case.solver.linear_solver,
+                        keep_states=False)
+        except _Enough:
+            pass
+        wall = time.perf_counter() - t
+        print(f"{str(rotations):>18s} {sum(r.iterations for r in records):11d} "
+              f"{records[-1].n:10.5f} {sum(bool(r.event) for r in records):7d} "
+              f"{wall:8.1f}", flush=True)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="what", required=True)
@@ -500,9 +553,14 @@ def main(argv=None):
     cr.add_argument("checkpoint", type=Path)
     cr.add_argument("--angle", type=float, default=1e-3, help="rad")
     cr.add_argument("--modes", type=int, default=4)
+    va = sub.add_parser("variants")
+    va.add_argument("case", type=Path)
+    va.add_argument("checkpoint", type=Path)
+    va.add_argument("--steps", type=int, default=10, help="converged steps per variant")
     args = p.parse_args(argv)
     {"assembly": bench_assembly, "linear": bench_linear, "floor": bench_floor,
-     "convergence": bench_convergence, "creep": bench_creep}[args.what](args)
+     "convergence": bench_convergence, "creep": bench_creep,
+     "variants": bench_variants}[args.what](args)
 
 
 if __name__ == "__main__":

@@ -243,6 +243,9 @@ class SolverSpec:
         "quadratic (plus the curvature fitted to the previous state; a resumed run is "
         "bit-for-bit only if the checkpoint keeps that state)",
         check=lambda x: x in ("linear", "quadratic"), allowed="'linear' or 'quadratic'")
+    section_rotations: bool = _key(
+        True, "the FE solvers move each cross-section by its exact rigid rotation "
+        "(solver.chart.section_rotation_move) instead of by the linearised step")
     snap_iterations: int = _key(
         20000,
         "iteration budget of a snap's energy descent (the coarse fig3 rod's injection took "

@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["cylindrical_difference", "cylindrical_increment", "cylindrical_move"]
+__all__ = ["cylindrical_difference", "cylindrical_increment", "cylindrical_move",
+           "section_rotation_move"]
 
 
 def _polar(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -59,4 +60,53 @@ def cylindrical_move(p: np.ndarray, dq: np.ndarray, r_min: float) -> np.ndarray:
     rn, tn = r[far] + dq[far, 0], theta[far] + dq[far, 1]
     out[far, 0] = rn * np.cos(tn)
     out[far, 1] = rn * np.sin(tn)
+    return out
+
+
+def _rotation_matrices(omega: np.ndarray) -> np.ndarray:
+    """exp([ω]×), (m, 3, 3), of rotation vectors ω (m, 3) (Rodrigues' formula)."""
+    theta = np.linalg.norm(omega, axis=1)
+    k = np.zeros((omega.shape[0], 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -omega[:, 2], omega[:, 1], -omega[:, 0]
+    k -= np.swapaxes(k, 1, 2)
+    small = theta < 1e-8
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(t) / t)[:, None, None]
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(t)) / t**2)[:, None, None]
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def section_rotation_move(p: np.ndarray, dp: np.ndarray, nodes: np.ndarray,
+                          weights: np.ndarray) -> np.ndarray:
+    """Positions p (N, 3) moved by increments dp (N, 3), mm, with each cross-section's
+    rigid rotation taken exactly (a co-rotational update).
+
+    ``nodes`` (m, k) lists the nodes of each of the m sections, ``weights`` (m, k) their
+    area weights (summing to 1 per section; mesh.rodgeometry.section_stations). Per
+    section: centroid c and its increment dc, and the rotation vector ω that fits the
+    relative increments best, Σ w |dr − ω × r|² → min (r = p − c, dr = dp − dc). The
+    nodes go to c + dc + R(ω)(r + dr − ω × r): to first order p + dp, but a section that
+    turns by θ stays the same shape instead of being stretched by ~θ²/2. Why: a Newton
+    step on the slender rod turns sections through its soft bending and twisting modes,
+    and the linearised rotation's O(θ²) error, acting on the stiff section, comes back
+    as the next iterate's residual (measured on the ci rod: steps of 0.034 turns took
+    8 iterations, 6 with this update; 0.06 turns diverged, and converged in 12).
+    Nodes not listed keep p + dp.
+    """
+    p = np.asarray(p, dtype=float)
+    dp = np.asarray(dp, dtype=float)
+    out = p + dp
+    w = weights[..., None]
+    ps, dps = p[nodes], dp[nodes]  # (m, k, 3)
+    c = (w * ps).sum(axis=1)
+    dc = (w * dps).sum(axis=1)
+    r = ps - c[:, None]
+    dr = dps - dc[:, None]
+    rr = (w[..., 0] * np.einsum("mki,mki->mk", r, r)).sum(axis=1)
+    inertia = rr[:, None, None] * np.eye(3) - np.einsum("mk,mki,mkj->mij", weights, r, r)
+    moment = (w * np.cross(r, dr)).sum(axis=1)
+    omega = np.linalg.solve(inertia, moment[..., None])[..., 0]
+    rest = dr - np.cross(omega[:, None, :], r)
+    rot = _rotation_matrices(omega)
+    out[nodes] = (c + dc)[:, None] + np.einsum("mij,mkj->mki", rot, r + rest)
     return out

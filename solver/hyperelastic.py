@@ -151,6 +151,27 @@ class FERod:
                                    self._axis_radius)
         return (p - self.reference).ravel()
 
+    # ------------------------------------------------------------------ solver update
+    @property
+    def stations(self):
+        """The section stations of the mesh (mesh.rodgeometry.section_stations), cached."""
+        if self._stations is None:
+            from mesh.rodgeometry import section_stations
+
+            self._stations = section_stations(self.rod_mesh)
+        return self._stations
+
+    def retract(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """x moved by the increment dx (the solvers' update, solver/model.py): each
+        cross-section's rigid rotation is taken exactly (solver.chart.
+        section_rotation_move); the clamped sections, where dx = 0, do not move."""
+        st = self.stations
+        p = chart.section_rotation_move(self.positions(x), np.asarray(dx).reshape(-1, 3),
+                                        st.nodes, st.weights)
+        y = (p - self.reference).ravel()
+        y[self.clamped] = np.asarray(x)[self.clamped] + np.asarray(dx)[self.clamped]
+        return y
+
     # ------------------------------------------------------------------ energy
     def _evaluate(self, x: np.ndarray, level: int) -> dict:
         """level 0: energy; 1: + gradient; 2: + Hessian. Cached on the last x."""
@@ -246,14 +267,12 @@ class FERod:
         """Local handedness along the rod from the section centroids of the current
         positions (``mesh.rodgeometry``; perversions counted over runs of at least one
         coil, as for the Kirchhoff rod; the section stations are cached)."""
-        from mesh.rodgeometry import clamped_rod_chirality, section_centerline, section_stations
+        from mesh.rodgeometry import clamped_rod_chirality, section_centerline
 
-        if self._stations is None:
-            self._stations = section_stations(self.rod_mesh)
-        s, line = section_centerline(self.rod_mesh, self.positions(x), self._stations)
-        coil = self._stations.length / max(abs(self.geometry.coils), 1.0)
-        return clamped_rod_chirality(s, line, self.geometry.chirality, self._stations.length,
-                                     coil)
+        st = self.stations
+        s, line = section_centerline(self.rod_mesh, self.positions(x), st)
+        coil = st.length / max(abs(self.geometry.coils), 1.0)
+        return clamped_rod_chirality(s, line, self.geometry.chirality, st.length, coil)
 
     # ------------------------------------------------------------------ output
     def fields(self, x: np.ndarray) -> dict:

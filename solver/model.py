@@ -84,6 +84,10 @@ class ClampedModel(Protocol):
 #   chart_difference(xa, xb) -> dq    chart coordinates of xb minus those of xa
 #   chart_move(x, dq) -> x'           x moved by dq in the chart (inverse of the above)
 # The FE rod uses cylindrical coordinates about the helix axis (solver/chart.py).
+#
+# Optional too: retract(x, dx) -> x', the state the nonlinear solvers (solver/newton.py)
+# move to for a step dx (zero at the clamps); to first order x + dx, which is what they
+# use without it. The FE rod turns each cross-section rigidly by its fitted rotation.
 
 
 def free_dofs(model: ClampedModel) -> np.ndarray:

@@ -65,6 +65,8 @@ class NewtonControls:
                       earlier budget, stopped it unconverged).
     chord_steps       :func:`minimize_energy` takes up to this many extra descent steps
                       with each factorisation (see _chord_steps); 0: one per step.
+    retract           move by the model's ``retract(x, dx)`` when it has one (the FE
+                      rod's exact section rotations, solver/model.py), else by x + dx.
     stall_iterations  :func:`newton_solve` gives up ('diverging') after this many
                       iterations in a row that did not halve the residual, while it is
                       > 1e4× the tolerance; 0 never. For a path follower, whose cut step
@@ -80,6 +82,7 @@ class NewtonControls:
     descent_iterations: int = 5000
     stall_iterations: int = 0
     chord_steps: int = 4
+    retract: bool = True
 
 
 @dataclass
@@ -324,6 +327,19 @@ def _roundoff_level(h_ff: sp.csr_matrix, x: np.ndarray) -> float:
     return 10.0 * _EPS * math.sqrt(n_f) * diag * float(np.max(np.abs(x)))
 
 
+def _moved(model, x: np.ndarray, f: np.ndarray, p: np.ndarray,
+           controls: NewtonControls) -> np.ndarray:
+    """x moved by the step p of the free dofs ``f`` (clamps kept): ``model.retract`` if
+    the model has one and ``controls.retract``, else x + p."""
+    if controls.retract and hasattr(model, "retract"):
+        dx = np.zeros_like(x)
+        dx[f] = p
+        return model.retract(x, dx)
+    y = x.copy()
+    y[f] += p
+    return y
+
+
 def _line_search(model, x, e, g, p, f, controls):
     """Backtracking along p; returns (x, E, g, halvings) or None when every trial fails."""
     slope = float(g[f] @ p)
@@ -331,8 +347,7 @@ def _line_search(model, x, e, g, p, f, controls):
     r2 = float(g[f] @ g[f])
     alpha = 1.0
     for halvings in range(controls.max_backtracks + 1):
-        y = x.copy()
-        y[f] += alpha * p
+        y = _moved(model, x, f, alpha * p, controls)
         ey = _finite_energy(model, y)
         if math.isfinite(ey):
             if use_energy:
@@ -420,8 +435,7 @@ def minimize_energy(
             predicted = slope + 0.5 * curvature
             if curvature <= 0 and p @ p > 0:
                 tau_needed = -2.0 * curvature / float(p @ p)
-            y = x.copy()
-            y[f] += p
+            y = _moved(model, x, f, p, controls)
             ey = _finite_energy(model, y)
             if math.isfinite(ey) and slope < 0:
                 noise = _energy_noise(e) + _energy_noise(ey)
@@ -440,8 +454,7 @@ def minimize_energy(
                 # soft valleys of the clamped helix).
                 alpha = 1.0
                 while alpha < 1024.0:
-                    y2 = x.copy()
-                    y2[f] += 2.0 * alpha * p
+                    y2 = _moved(model, x, f, 2.0 * alpha * p, controls)
                     e2 = _finite_energy(model, y2)
                     if not e2 < ey:
                         break
@@ -490,8 +503,7 @@ def _chord_steps(model, x, e, g, f, factor, controls: NewtonControls):
         slope = float(g[f] @ p)
         if not (np.all(np.isfinite(p)) and slope < 0):
             break
-        y = x.copy()
-        y[f] += p
+        y = _moved(model, x, f, p, controls)
         ey = _finite_energy(model, y)
         if not (math.isfinite(ey) and ey <= e + controls.armijo * slope
                 and e - ey > _energy_noise(e)):
@@ -533,7 +545,8 @@ def constrained_minimum(
     offset·|direction|², over the free dofs, from x0 (bordered tangent
     [[H_ff, d], [dᵀ, 0]] factorised as one sparse matrix). The constraint is linear, so
     after the first step every iterate satisfies it and the steps descend E on the plane
-    (Armijo with halving; a trial with E = inf is rejected). Used to follow a soft
+    (Armijo with halving; a trial with E = inf is rejected; x + dx, not the model's
+    retract, which would leave the plane at second order). Used to follow a soft
     critical mode far from a saddle, where a straight move along the mode meets the stiff
     modes at second order (see solver.stability.snap_to_stable)."""
     blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
@@ -588,3 +601,4 @@ def constrained_minimum(
             break
         x, e, g, mu = y, ey, gy, mu + alpha * dmu
     return ConstrainedResult(x, False, controls.max_iterations, e, g, mu)
+

@@ -184,7 +184,8 @@ def controls_from_case(case, **overrides) -> PathControls:
         newton=NewtonControls(tolerance=s.tolerance, max_iterations=s.max_iterations,
                               stall_iterations=STALL_ITERATIONS,
                               descent_iterations=getattr(s, "snap_iterations",
-                                                         NewtonControls.descent_iterations)),
+                                                         NewtonControls.descent_iterations),
+                              retract=getattr(s, "section_rotations", True)),
     )
     base.update(overrides)
     return PathControls(**base)

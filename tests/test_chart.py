@@ -5,7 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from solver.chart import cylindrical_difference, cylindrical_increment, cylindrical_move
+from solver.chart import (
+    cylindrical_difference,
+    cylindrical_increment,
+    cylindrical_move,
+    section_rotation_move,
+)
 
 RNG = np.random.default_rng(7)
 
@@ -66,3 +71,70 @@ def test_fe_rod_chart_moves_its_nodes_about_the_helix_axis():
     assert np.abs(moved - expected).max() < 1e-12
     back = rod.chart_difference(x, rod.chart_move(x, dq.ravel())).reshape(-1, 3)
     assert np.abs(back - dq).max() < 1e-12
+
+
+# ------------------------------------------------------------ section rotations
+
+
+def _sections(m=6, k=9):
+    """m planar sections of k nodes (random shapes, tilted planes), positive weights."""
+    centres = RNG.normal(size=(m, 3)) * 5.0
+    e1 = RNG.normal(size=(m, 3))
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(e1, RNG.normal(size=(m, 3)))
+    e2 /= np.linalg.norm(e2, axis=1, keepdims=True)
+    uv = RNG.normal(size=(m, k, 2))
+    p = centres[:, None] + uv[..., :1] * e1[:, None] + uv[..., 1:] * e2[:, None]
+    w = RNG.uniform(0.5, 1.5, size=(m, k))
+    nodes = RNG.permutation(m * k).reshape(m, k)  # sections need not be contiguous
+    out = np.empty((m * k, 3))
+    out[nodes] = p
+    return out, nodes, w / w.sum(axis=1, keepdims=True)
+
+
+def _rodrigues(omega):
+    theta = np.linalg.norm(omega)
+    k = np.array([[0.0, -omega[2], omega[1]], [omega[2], 0.0, -omega[0]],
+                  [-omega[1], omega[0], 0.0]]) / theta
+    return np.eye(3) + math.sin(theta) * k + (1 - math.cos(theta)) * k @ k
+
+
+@pytest.mark.parametrize("angle", [1e-9, 0.4, 2.5])
+def test_a_linearised_section_rotation_is_taken_exactly(angle):
+    """dp = dc + ω × r on each section (the linearisation of a rigid motion) moves the
+    section rigidly: c + dc + R(ω) r, at any angle; x + dx would stretch it by
+    ~θ²/2. 1e-12 mm: round-off on coordinates of ~10 mm."""
+    p, nodes, w = _sections()
+    dp = np.empty_like(p)
+    expected = np.empty_like(p)
+    for nd, wt in zip(nodes, w, strict=True):
+        c = wt @ p[nd]
+        omega = RNG.normal(size=3)
+        omega *= angle / np.linalg.norm(omega)
+        dc = RNG.normal(size=3)
+        dp[nd] = dc + np.cross(omega, p[nd] - c)
+        expected[nd] = c + dc + (p[nd] - c) @ _rodrigues(omega).T
+    moved = section_rotation_move(p, dp, nodes, w)
+    assert np.abs(moved - expected).max() < 1e-12
+    if angle > 0.1:  # the plain increment does change the section's shape
+        assert np.abs(p + dp - expected).max() > 0.01
+
+
+def test_section_rotation_move_is_x_plus_dx_to_first_order():
+    """The solvers' steps stay Newton steps: |move(p, ε dp) − (p + ε dp)| = O(ε²)."""
+    p, nodes, w = _sections()
+    dp = RNG.normal(size=p.shape)
+    err = [np.abs(section_rotation_move(p, eps * dp, nodes, w) - (p + eps * dp)).max()
+           for eps in (1e-2, 1e-3)]
+    assert 50 < err[0] / err[1] < 200  # second order: ×100 per decade
+
+
+def test_section_rotation_move_keeps_nodes_outside_sections_and_zero_steps():
+    p, nodes, w = _sections(m=3, k=5)
+    extra = RNG.normal(size=(4, 3))
+    q = np.vstack([p, extra])
+    dq = RNG.normal(size=q.shape)
+    moved = section_rotation_move(q, dq, nodes, w)
+    assert np.array_equal(moved[-4:], extra + dq[-4:])
+    # c + R(0)(p − c): p to round-off (the FE rod's clamps are copied exactly, retract)
+    assert np.abs(section_rotation_move(q, np.zeros_like(q), nodes, w) - q).max() < 1e-13

@@ -193,6 +193,32 @@ def test_newton_converges_from_the_linearised_predictor_of_a_clamp_rotation(heli
     assert helix.near_equilibrium(x, helix.gradient(x))
 
 
+def test_section_rotation_update_changes_the_iterates_not_the_equilibrium(helix):
+    """FERod.retract (the solvers' update with exact section rotations) keeps the clamps
+    where the step puts them, and Newton reaches the same equilibrium with it as with
+    x + dx (1/64 turn from the linearised predictor; measured: 7 and 8 iterations,
+    states equal to 1e-13 mm; 1e-8 mm allows for the tolerance's residual 1e-8·|g_c|
+    over a stiffness ≥ ~1e-2 N/mm)."""
+    from solver.newton import NewtonControls, newton_solve
+
+    g = helix.geometry
+    free = np.setdiff1d(np.arange(helix.n_dofs), helix.clamped)
+    cl = helix.clamped
+    x = helix.natural_state()
+    dc = helix.clamp_values(g.coils - 1 / 64, g.z0)
+    _, grad, H = helix.energy_gradient_hessian(x)
+    y = x.copy()
+    y[free] = factorize(H[free][:, free], "superlu").solve(-(grad[free] + H[free][:, cl] @ dc))
+    y[cl] = dc
+    moved = helix.retract(x, y - x)
+    assert np.array_equal(moved[cl], dc)
+    assert 0 < np.abs(moved - y).max() < 0.1 * np.abs(y - x).max()
+    runs = [newton_solve(helix, y, NewtonControls(retract=r, max_iterations=12))
+            for r in (False, True)]
+    assert all(r.converged for r in runs)
+    assert np.abs(runs[0].x - runs[1].x).max() < 1e-8
+
+
 def test_inverse_3x3():
     rng = np.random.default_rng(8)
     F = np.eye(3) + 0.5 * rng.uniform(-1, 1, size=(40, 3, 3))
