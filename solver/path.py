@@ -607,8 +607,10 @@ def _soft(lin: Linearisation | None) -> bool:
 
 def _correct(model, y, controls: PathControls, linear_solver, blocks,
              soft: bool = True) -> NewtonResult:
-    """Newton from the predictor y; if it fails, the Levenberg–Marquardt descent of the
-    energy from the same y, with ``controls.descent_corrector`` iterations.
+    """The equilibrium nearest the predictor y: Newton; from a state with a ``soft``
+    mode (_soft) the Levenberg–Marquardt descent of the energy first, with
+    ``controls.descent_corrector`` iterations, and Newton from the same y only if it
+    fails.
 
     Why: on the plateau of the mixed state the perversion's translation is a mode of
     λ ~ 1e-8 N/mm (measured on the ci rod at n ≈ 0), and a predictor's error along it
@@ -618,18 +620,26 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     step by its trust region. What it finds is a local minimum: the caller's energy
     balance test (_jumped) and stability test still decide whether it is on the branch.
     Only from a state with a ``soft`` mode (_soft): elsewhere a failed Newton means a
-    step too long, which a cut fixes for less. (On the 9.5-coil Kirchhoff rod's
-    unwinding, whose plateau states are soft too, the gate saves little: 6 369 Newton
-    iterations with the corrector off, 7 110 with it everywhere, 7 004 gated.) The
-    iterations reported are those of both solvers."""
-    res = newton_solve(model, y, controls.newton, linear_solver, blocks)
-    if (res.converged or not soft or controls.descent_corrector == 0
-            or res.reason in ("inadmissible", "nan")):
-        return res
-    budget = replace(controls.newton, descent_iterations=controls.descent_corrector)
-    alt = minimize_energy(model, y, budget, linear_solver, blocks)
-    alt.iterations += res.iterations
-    return alt if alt.converged else replace(res, iterations=alt.iterations)
+    step too long, which a cut fixes for less, and the descent is the slower corrector
+    (8 steps of the ci rod's (+) branch: 115 iterations descent-first against 59).
+    (On the 9.5-coil Kirchhoff rod's unwinding, whose plateau states are soft too, the
+    gate saves little: 6 369 Newton iterations with the corrector off, 7 110 with it
+    everywhere, 7 004 gated.) Why the descent first there: from soft states Newton's
+    full steps zig-zag along the soft modes and mostly spent all their 20 iterations
+    before failing, where the descent — steps accepted on the energy, extrapolated
+    along themselves, chord steps — converged from the same predictor in 1–24. Measured
+    side by side, 25 steps of the ci rod past its absorption (λ_min 2e-7 → 6e-10
+    N/mm): 620 iterations and 243 s descent-first, 795 and 283 s Newton-first; the
+    Kirchhoff rod's whole protocol, same events: 1 888 → 1 761 iterations (ci),
+    6 265 → 6 083 (fig3 coarse). The iterations reported are those of both solvers."""
+    if soft and controls.descent_corrector > 0:
+        budget = replace(controls.newton, descent_iterations=controls.descent_corrector)
+        alt = minimize_energy(model, y, budget, linear_solver, blocks)
+        if alt.converged or alt.reason in ("inadmissible", "nan"):
+            return alt
+        res = newton_solve(model, y, controls.newton, linear_solver, blocks)
+        return replace(res, iterations=res.iterations + alt.iterations)
+    return newton_solve(model, y, controls.newton, linear_solver, blocks)
 
 
 def _jumped(state: _State, res: NewtonResult, blocks: FreeBlocks,
