@@ -177,19 +177,25 @@ def test_auto_tangent_drops_only_the_pressure_geometric_term_far_from_equilibriu
     assert abs(h_auto - h_exact).max() > 1e-3 * abs(h_exact).max()
 
 
+def _turn_predictor(model, turns):
+    """The linearised response of the natural state to the top clamp turned back by
+    ``turns``: the clamps at their new values, the free dofs from one tangent solve."""
+    g = model.geometry
+    free = np.setdiff1d(np.arange(model.n_dofs), model.clamped)
+    cl = model.clamped
+    x = model.natural_state()
+    dc = model.clamp_values(g.coils - turns, g.z0)
+    _, grad, H = model.energy_gradient_hessian(x)
+    x[free] = factorize(H[free][:, free], "superlu").solve(-(grad[free] + H[free][:, cl] @ dc))
+    x[cl] = dc
+    return x
+
+
 def test_newton_converges_from_the_linearised_predictor_of_a_clamp_rotation(helix):
     """1/64 turn from the natural state: the predictor's pressures are ~10⁴ times the
     equilibrium ones. With tangent='auto' Newton converges in ≤ 6 iterations (measured
     5; with the exact tangent 9 here, and never on a 3-coil rod at K = 5000 μ)."""
-    g = helix.geometry
-    free = np.setdiff1d(np.arange(helix.n_dofs), helix.clamped)
-    cl = helix.clamped
-    x = helix.natural_state()
-    dc = helix.clamp_values(g.coils - 1 / 64, g.z0)
-    _, grad, H = helix.energy_gradient_hessian(x)
-    x[free] = factorize(H[free][:, free], "superlu").solve(-(grad[free] + H[free][:, cl] @ dc))
-    x[cl] = dc
-    x = _newton(helix, x, cl, max_iterations=6)
+    x = _newton(helix, _turn_predictor(helix, 1 / 64), helix.clamped, max_iterations=6)
     assert helix.near_equilibrium(x, helix.gradient(x))
 
 
@@ -201,17 +207,10 @@ def test_section_rotation_update_changes_the_iterates_not_the_equilibrium(helix)
     over a stiffness ≥ ~1e-2 N/mm)."""
     from solver.newton import NewtonControls, newton_solve
 
-    g = helix.geometry
-    free = np.setdiff1d(np.arange(helix.n_dofs), helix.clamped)
-    cl = helix.clamped
     x = helix.natural_state()
-    dc = helix.clamp_values(g.coils - 1 / 64, g.z0)
-    _, grad, H = helix.energy_gradient_hessian(x)
-    y = x.copy()
-    y[free] = factorize(H[free][:, free], "superlu").solve(-(grad[free] + H[free][:, cl] @ dc))
-    y[cl] = dc
+    y = _turn_predictor(helix, 1 / 64)
     moved = helix.retract(x, y - x)
-    assert np.array_equal(moved[cl], dc)
+    assert np.array_equal(moved[helix.clamped], y[helix.clamped])
     assert 0 < np.abs(moved - y).max() < 0.1 * np.abs(y - x).max()
     runs = [newton_solve(helix, y, NewtonControls(retract=r, max_iterations=12))
             for r in (False, True)]
