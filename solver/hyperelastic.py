@@ -164,7 +164,8 @@ class FERod:
     def retract(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
         """x moved by the increment dx (the solvers' update, solver/model.py): each
         cross-section's rigid rotation is taken exactly (solver.chart.
-        section_rotation_move); the clamped sections, where dx = 0, do not move."""
+        section_rotation_move); the clamped dofs get x + dx exactly (the solvers pass
+        dx = 0 there, so the clamps stay where they are to the last bit)."""
         st = self.stations
         p = chart.section_rotation_move(self.positions(x), np.asarray(dx).reshape(-1, 3),
                                         st.nodes, st.weights)
