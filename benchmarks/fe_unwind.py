@@ -2,11 +2,14 @@
 follower: wall time, steps, Newton iterations, and where the time goes.
 
     python benchmarks/fe_unwind.py [CASE_DIR] [--start CHECKPOINT] [--save FILE] [--steps]
+                                   [--linear-solver auto|superlu|pardiso] [--max-steps K]
 
 CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
 the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
-a snap alone). --steps prints a line per converged step. Ctrl-C prints the figures so
-far. Nothing is written; asserts nothing (the physics checks are in tests/).
+a snap alone). --steps prints a line per converged step. --linear-solver overrides the
+case's [solver] linear_solver (two runs side by side compare solvers); --max-steps stops
+after K converged steps. Ctrl-C prints the figures so far. Nothing is written; asserts
+nothing (the physics checks are in tests/).
 
 Buckets (wall seconds, inclusive of what they call): energy / gradient / tangent
 assembly (FERod evaluations at levels 0/1/2, cache hits excluded), factorisations,
@@ -95,6 +98,9 @@ def main() -> None:
     ap.add_argument("--steps", action="store_true", help="print every converged step")
     ap.add_argument("--save", type=Path, help="write each converged state here (a "
                     "checkpoint.npz for --start, e.g. to time the snap that follows)")
+    ap.add_argument("--linear-solver", choices=linear.METHODS,
+                    help="override the case's [solver] linear_solver")
+    ap.add_argument("--max-steps", type=int, default=0, help="stop after K steps")
     args = ap.parse_args()
 
     from solver.run import load_or_build_mesh
@@ -113,10 +119,13 @@ def main() -> None:
     _instrument(model)
     start = record_from_arrays(read_checkpoint(args.start)) if args.start else None
     records = []
+    solver = linear.DirectSolver(args.linear_solver or case.solver.linear_solver)
     t0 = time.perf_counter()
 
     def on_step(r):
         records.append(r)
+        if args.max_steps and len(records) >= args.max_steps:
+            raise KeyboardInterrupt
         if args.save:
             write_checkpoint(args.save, record_to_arrays(r, 0, 0))
         if args.steps or r.event:
@@ -127,13 +136,15 @@ def main() -> None:
 
     try:
         follow_path(model, waypoints_from_case(case), controls_from_case(case),
-                    on_step=on_step, start=start, linear_solver=case.solver.linear_solver,
+                    on_step=on_step, start=start, linear_solver=solver,
                     stability=case.solver.stability, keep_states=False)
     except PathError as exc:
         print(f"stopped: {exc}")
     except KeyboardInterrupt:
-        print("interrupted")
+        print("interrupted" if not args.max_steps or len(records) < args.max_steps
+              else f"stopped after {len(records)} steps")
     _report(time.perf_counter() - t0, records, model)
+    print(f"linear solver {solver.method}: {solver.counts or 'no PARDISO'}")
 
 
 if __name__ == "__main__":

@@ -207,6 +207,25 @@ def bench_linear(args):
                   f"relative residual {res:.1e}  [{_load()}]")
         except Exception as exc:  # a solver that fails is a figure too
             print(f"{name:42s} failed: {type(exc).__name__}: {exc}")
+    # what the path follower does: one pattern, thousands of factorisations of new values
+    from solver.linear import DirectSolver, pardiso_available
+
+    if pardiso_available():
+        solver = DirectSolver("pardiso")
+        t = time.perf_counter()
+        solver.factorize(A)
+        t_first = time.perf_counter() - t
+        again = A + 1e-6 * sp.identity(A.shape[0], format="csr")  # new values, same pattern
+        t = time.perf_counter()
+        factor = solver.factorize(again)
+        t_again = time.perf_counter() - t
+        t = time.perf_counter()
+        y = factor.solve(b)
+        t_solve = time.perf_counter() - t
+        res = np.linalg.norm(again @ y - b) / np.linalg.norm(b)
+        print(f"{'DirectSolver pardiso LDLt (solver/linear.py)':42s} first {t_first:6.2f} s, "
+              f"again (analysis kept) {t_again:5.2f} s, solve {t_solve:5.2f} s, "
+              f"relative residual {res:.1e}, {factor.method}  [{_load()}]")
 
 
 def _solve_by_path(rod, g, target, args):

@@ -231,7 +231,9 @@ class SolverSpec:
                             check=lambda x: 0 < x < 1, allowed="in (0, 1)")
     max_iterations: int = _key(20, "Newton iterations before the step is cut",
                                check=lambda x: 1 <= x <= 200, allowed="an integer in [1, 200]")
-    linear_solver: str = _key("auto", "sparse direct solver: auto, superlu or pardiso",
+    linear_solver: str = _key("auto", "sparse direct solver: 'auto' is PARDISO's LDLᵀ "
+                              "with its analysis kept when pypardiso is installed (else "
+                              "SuperLU; the banded LU on the rod model's tangent)",
                               check=lambda x: x in ("auto", "superlu", "pardiso"),
                               allowed="'auto', 'superlu' or 'pardiso'")
     stability: bool = _key(True, "check the lowest eigenvalues of every reported state")

@@ -42,8 +42,9 @@ def pardiso_available() -> bool:
 
 
 def resolve_method(method: str) -> str:
-    """'auto' → SciPy's SuperLU, which installs everywhere and was faster here (see
-    benchmarks/newton.py); 'pardiso' needs the optional pypardiso."""
+    """The solver a one-shot :func:`factorize` uses: 'auto' → SciPy's SuperLU, which
+    installs everywhere; 'pardiso' needs the optional pypardiso. (A :class:`DirectSolver`
+    resolves 'auto' to PARDISO when it is installed, because it can reuse the analysis.)"""
     if method not in METHODS:
         raise ValueError(f"linear solver '{method}': allowed {', '.join(METHODS)}")
     if method == "auto":
@@ -86,31 +87,253 @@ def _banded(a: sp.csr_matrix, kl: int, ku: int) -> Factor:
     return Factor("banded", solve, a.shape)
 
 
-def factorize(matrix: sp.spmatrix, method: str = "auto") -> Factor:
+def _superlu(a: sp.csr_matrix) -> Factor:
+    lu = spla.splu(a.tocsc(), permc_spec="COLAMD")
+    return Factor("superlu", lu.solve, a.shape)
+
+
+def _pardiso_nonsymmetric(a: sp.csr_matrix) -> Factor:
+    import pypardiso
+
+    _point_pypardiso_at_mkl(pypardiso)
+    solver = pypardiso.PyPardisoSolver()
+    solver.set_matrix_type(11)  # real nonsymmetric: safe for indefinite tangents too
+    solver.factorize(a)
+
+    def solve(b: np.ndarray) -> np.ndarray:
+        return solver.solve(a, np.ascontiguousarray(b, dtype=float))
+
+    return Factor("pardiso", solve, a.shape)
+
+
+def _point_pypardiso_at_mkl(pypardiso) -> None:
+    import os
+
+    # PyPardisoSolver() searches sys.prefix recursively for libmkl_rt unless told where
+    # it is (measured: 6 s per solver); the module-level solver found it once.
+    os.environ.setdefault("PYPARDISO_MKL_RT", pypardiso.ps.libmkl._name)
+
+
+def factorize(matrix: sp.spmatrix, method: str | DirectSolver = "auto") -> Factor:
     """Factorise ``matrix`` (square, sparse) with the named direct solver; 'auto' is
-    SuperLU, or LAPACK's banded LU when the matrix is banded (BANDED_LIMIT)."""
+    SuperLU, or LAPACK's banded LU when the matrix is banded (BANDED_LIMIT). A
+    :class:`DirectSolver` passed as ``method`` factorises with its own state."""
+    if isinstance(method, DirectSolver):
+        return method.factorize(matrix)
     auto = method == "auto"
     method = resolve_method(method)
     a = sp.csr_matrix(matrix)
     if auto:
-        kl, ku = half_bandwidths(a)
-        if max(kl, ku) <= BANDED_LIMIT and a.shape[0] > 4 * (kl + ku + 1):
-            return _banded(a, kl, ku)
+        banded = _banded_if_narrow(a)
+        if banded is not None:
+            return banded
     if method == "pardiso":
-        import os
+        return _pardiso_nonsymmetric(a)
+    return _superlu(a)
 
+
+def _banded_if_narrow(a: sp.csr_matrix) -> Factor | None:
+    kl, ku = half_bandwidths(a)
+    if max(kl, ku) <= BANDED_LIMIT and a.shape[0] > 4 * (kl + ku + 1):
+        return _banded(a, kl, ku)
+    return None
+
+
+class DirectSolver:
+    """A direct solver that keeps state between factorisations of a path.
+
+    The path follower factorises matrices of one sparsity pattern thousands of times
+    (H_ff, H_ff + τI). MKL PARDISO's symmetric indefinite LDLᵀ (:class:`PardisoLDLT`)
+    analyses a pattern once (fill-reducing ordering, symbolic factorisation) and then
+    only refactorises the numbers. Measured on the default-mesh tangent of the paper's
+    rod (77 805 free dofs, 13.1 M nonzeros, one thread; ``python benchmarks/newton.py
+    linear``): SuperLU 3.1 s per factorisation and 0.05 s per solve; LDLᵀ 2.2 s the
+    first time, then 0.56 s, and 0.05 s per solve. On the fig3 run's state next to its
+    injection (λ_min = 1.9e-10 N/mm) a refactorisation took 0.70 s against SuperLU's
+    3.2 s, and the three lowest eigenvalues agreed to 6e-6.
+
+    ``method``: 'auto' (banded LU for banded matrices such as the Kirchhoff rod's, else
+    PARDISO LDLᵀ when pypardiso is installed, else SuperLU), 'superlu', or 'pardiso'
+    (PARDISO LDLᵀ; pypardiso required). A matrix PARDISO can only factorise by
+    perturbing pivots (exactly or nearly singular to working precision, or indefinite
+    beyond what its supernodal pivoting handles) is factorised by SuperLU instead, so
+    the solutions never come from a perturbed matrix.
+    """
+
+    def __init__(self, method: str = "auto"):
+        self.method = method
+        resolve_method(method)
+        self._pardiso = None
+        if method == "pardiso" or (method == "auto" and pardiso_available()):
+            self._pardiso = PardisoLDLT()
+
+    def factorize(self, matrix: sp.spmatrix) -> Factor:
+        a = sp.csr_matrix(matrix)
+        if self.method == "auto":
+            banded = _banded_if_narrow(a)
+            if banded is not None:
+                return banded
+        if self._pardiso is not None:
+            factor = self._pardiso.factorize(a)
+            if factor is not None:
+                return factor
+        return _superlu(a)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Analyses, numeric factorisations and SuperLU fallbacks of the PARDISO part."""
+        return {} if self._pardiso is None else dict(self._pardiso.counts)
+
+
+def as_direct_solver(method: str | DirectSolver) -> DirectSolver:
+    """``method`` itself if it is a DirectSolver, else a new one for the named method."""
+    return method if isinstance(method, DirectSolver) else DirectSolver(method)
+
+
+class PardisoLDLT:
+    """MKL PARDISO, real symmetric indefinite (mtype −2, Bunch–Kaufman LDLᵀ of the upper
+    triangle), with the analysis of each sparsity pattern kept and ``slots`` numeric
+    factors of it alive at once (PARDISO's maxfct/mnum), so that a factor handed out
+    earlier (the last state's, reused by the predictor) stays valid while Newton
+    factorises new tangents. A factor whose slot has since been taken is refactorised
+    when it is next used. No iterative refinement (iparm[7] = 0): the factor is exact
+    unless pivots were perturbed, and then ``factorize`` returns None (the caller falls
+    back to SuperLU).
+    """
+
+    PATTERNS = 2  # H_ff and the bordered matrix of a constrained minimum
+
+    def __init__(self, slots: int = 3):
         import pypardiso
 
-        # PyPardisoSolver() searches sys.prefix recursively for libmkl_rt unless told
-        # where it is (measured: 6 s per solver); the module-level solver found it once.
-        os.environ.setdefault("PYPARDISO_MKL_RT", pypardiso.ps.libmkl._name)
-        solver = pypardiso.PyPardisoSolver()
-        solver.set_matrix_type(11)  # real nonsymmetric: safe for indefinite tangents too
-        solver.factorize(a)
+        _point_pypardiso_at_mkl(pypardiso)
+        self._pypardiso = pypardiso
+        self.slots = slots
+        self._patterns: list[_PardisoPattern] = []
+        self.counts = {"analyses": 0, "factorisations": 0, "refactorisations": 0,
+                       "perturbed": 0}
+
+    def factorize(self, a: sp.csr_matrix) -> Factor | None:
+        if not a.has_canonical_format:
+            a = a.copy()
+            a.sum_duplicates()
+        pattern = next((p for p in self._patterns if p.matches(a)), None)
+        if pattern is None:
+            if not _full_diagonal(a):  # PARDISO's symmetric types need every a_ii stored
+                return None
+            pattern = _PardisoPattern(self._pypardiso, a, self.slots, self.counts)
+            self._patterns.insert(0, pattern)
+            for old in self._patterns[self.PATTERNS:]:
+                old.release()
+            del self._patterns[self.PATTERNS:]
+        return pattern.factorize(a.data[pattern.upper])
+
+
+def _full_diagonal(a: sp.csr_matrix) -> bool:
+    rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+    return int(np.count_nonzero(a.indices == rows)) == a.shape[0]
+
+
+class _PardisoPattern:
+    """One sparsity pattern's PARDISO handle: the analysis and ``slots`` numeric factors."""
+
+    def __init__(self, pypardiso, a: sp.csr_matrix, slots: int, counts: dict):
+        self.shape = a.shape
+        self.indptr, self.indices = a.indptr.copy(), a.indices.copy()
+        rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+        self.upper = np.flatnonzero(a.indices >= rows)
+        upper = sp.csr_matrix((a.data[self.upper], a.indices[self.upper],
+                               np.concatenate([[0], np.cumsum(np.bincount(
+                                   rows[self.upper], minlength=a.shape[0]))])),
+                              shape=a.shape)
+        self.ia = (upper.indptr + 1).astype(np.int32)  # PARDISO's one-based CSR
+        self.ja = (upper.indices + 1).astype(np.int32)
+        self.counts = counts
+        self._handle = pypardiso.PyPardisoSolver(mtype=-2)
+        self._call = self._handle._mkl_pardiso
+        self.iparm = np.zeros(64, dtype=np.int32)
+        self.iparm[0] = 1  # the values below, not PARDISO's defaults
+        self.iparm[1] = 2  # METIS nested dissection
+        self.iparm[7] = 0  # no iterative refinement
+        self.iparm[9] = 8  # pivot perturbation 1e-8 (the symmetric default), detected below
+        self.iparm[34] = 0  # one-based indices
+        self.maxfct = slots
+        self._owner = [None] * slots  # the data array factorised in each slot
+        self._clock = [0] * slots
+        self._tick = 0
+        self._run(11, 1, upper.data)
+        self.counts["analyses"] += 1
+
+    def matches(self, a: sp.csr_matrix) -> bool:
+        return (a.shape == self.shape and a.nnz == self.indices.size
+                and np.array_equal(a.indptr, self.indptr)
+                and np.array_equal(a.indices, self.indices))
+
+    def _run(self, phase: int, mnum: int, data: np.ndarray, b: np.ndarray | None = None):
+        import ctypes
+
+        n = self.shape[0]
+        b = np.zeros((n, 1)) if b is None else np.asfortranarray(b, dtype=float)
+        x = np.zeros_like(b)
+        error = ctypes.c_int32(0)
+        i32 = ctypes.POINTER(ctypes.c_int32)
+        f64 = ctypes.POINTER(ctypes.c_double)
+        data = np.ascontiguousarray(data, dtype=float)
+        self._call(self._handle.pt.ctypes.data_as(ctypes.POINTER(self._handle._pt_type[0])),
+                   ctypes.byref(ctypes.c_int32(self.maxfct)), ctypes.byref(ctypes.c_int32(mnum)),
+                   ctypes.byref(ctypes.c_int32(-2)), ctypes.byref(ctypes.c_int32(phase)),
+                   ctypes.byref(ctypes.c_int32(n)), data.ctypes.data_as(f64),
+                   self.ia.ctypes.data_as(i32), self.ja.ctypes.data_as(i32),
+                   self._handle.perm.ctypes.data_as(i32),
+                   ctypes.byref(ctypes.c_int32(b.shape[1] if b.ndim == 2 else 1)),
+                   self.iparm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(0)),
+                   b.ctypes.data_as(f64), x.ctypes.data_as(f64), ctypes.byref(error))
+        if error.value != 0:
+            raise RuntimeError(f"PARDISO error {error.value} in phase {phase}")
+        return x
+
+    def _numeric(self, data: np.ndarray) -> tuple[int, bool]:
+        """Factorise ``data`` into the least recently used slot: (slot, clean)."""
+        slot = int(np.argmin(self._clock))
+        self._run(22, slot + 1, data)
+        self._owner[slot] = data
+        self._tick += 1
+        self._clock[slot] = self._tick
+        return slot, int(self.iparm[13]) == 0  # iparm[13]: perturbed pivots
+
+    def factorize(self, data: np.ndarray) -> Factor | None:
+        try:
+            slot, clean = self._numeric(data)
+        except RuntimeError:
+            return None
+        self.counts["factorisations"] += 1
+        if not clean:
+            self.counts["perturbed"] += 1
+            self._owner[slot] = None
+            return None
+        held = {"slot": slot}
 
         def solve(b: np.ndarray) -> np.ndarray:
-            return solver.solve(a, np.ascontiguousarray(b, dtype=float))
+            if self._owner[held["slot"]] is not data:  # the slot went to a later factor
+                held["slot"], _ = self._numeric(data)
+                self.counts["refactorisations"] += 1
+            self._tick += 1
+            self._clock[held["slot"]] = self._tick
+            rhs = np.asarray(b, dtype=float)
+            x = self._run(33, held["slot"] + 1, data, rhs.reshape(rhs.shape[0], -1))
+            return x.reshape(rhs.shape)
 
-        return Factor("pardiso", solve, a.shape)
-    lu = spla.splu(a.tocsc(), permc_spec="COLAMD")
-    return Factor("superlu", lu.solve, a.shape)
+        return Factor("pardiso-ldlt", solve, self.shape)
+
+    def release(self) -> None:
+        """Free PARDISO's memory for this pattern (phase −1); idempotent."""
+        if self._handle is None:
+            return
+        try:
+            self._run(-1, 1, np.zeros(self.ja.size))
+        except RuntimeError:
+            pass
+        self._handle = None
+
+    def __del__(self):
+        self.release()

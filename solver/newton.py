@@ -560,6 +560,10 @@ def constrained_minimum(
         return ConstrainedResult(x, False, 0, e, g, math.nan)
     mu = -float(g[f] @ d) / dd
     column = sp.csr_matrix(d[:, None])
+    # the zero corner stored explicitly: PARDISO's symmetric LDLᵀ needs every diagonal
+    # entry in the pattern. SuperLU on this matrix (one dense row and column) filled
+    # > 20 GB on the 78 k-dof rod and was killed; PARDISO took 0.7 s (solver/linear.py).
+    corner = sp.csr_matrix(([0.0], ([0], [0])), shape=(1, 1))
     for iterations in range(controls.max_iterations + 1):
         c = float(d @ (x[f] - reference[f])) - offset * dd
         r = g[f] + mu * d
@@ -571,7 +575,7 @@ def constrained_minimum(
             return ConstrainedResult(x, True, iterations, e, g, mu)
         if iterations == controls.max_iterations:
             break
-        bordered = sp.bmat([[h_ff, column], [column.T, None]], format="csr")
+        bordered = sp.bmat([[h_ff, column], [column.T, corner]], format="csr")
         factor = _try_factorize(bordered, linear_solver)
         if factor is None:
             break

@@ -48,6 +48,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from solver.linear import DirectSolver, as_direct_solver
 from solver.model import Loads
 from solver.newton import (
     FreeBlocks,
@@ -374,7 +375,7 @@ def follow_path(
     controls: PathControls = PathControls(),
     on_step: Callable[[StepRecord], None] | None = None,
     start: StepRecord | None = None,
-    linear_solver: str = "auto",
+    linear_solver: str | DirectSolver = "auto",
     stability: bool = True,
     progress: Callable[[StepRecord], None] | None = None,
     keep_states: bool = True,
@@ -395,6 +396,8 @@ def follow_path(
     controls = replace(
         controls, locate_tolerance=max(controls.locate_tolerance, controls.min_step)
     )
+    # one solver for the whole path, so that PARDISO analyses the tangent's pattern once
+    linear_solver = as_direct_solver(linear_solver)
     blocks = FreeBlocks(model.n_dofs, model.clamped)
     segments = _Segments(waypoints_nz, controls)
     x_nat = np.asarray(model.natural_state(), dtype=float)

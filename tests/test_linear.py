@@ -53,3 +53,106 @@ def test_banded_lu_sums_duplicate_entries_of_a_non_canonical_matrix():
     x = factorize(dup, "auto").solve(b)
     assert dup.nnz == nnz
     assert np.abs(a @ x - b).max() < 1e-12
+
+
+# --- PARDISO's LDLᵀ with the analysis kept (solver.linear.DirectSolver) -------------------
+
+
+def _symmetric_indefinite(n=400, seed=5):
+    """A sparse symmetric matrix with eigenvalues of both signs, away from zero."""
+    rng = np.random.default_rng(seed)
+    a = sp.random(n, n, density=0.01, random_state=seed)
+    a = (a + a.T).tocsr() + sp.diags(rng.choice([-1.0, 1.0], n) * rng.uniform(3, 4, n))
+    a = sp.csr_matrix(a)
+    a.sum_duplicates()
+    return a
+
+
+def _pardiso_solver():
+    pytest.importorskip("pypardiso")
+    from solver.linear import DirectSolver
+
+    return DirectSolver("pardiso")
+
+
+def test_pardiso_ldlt_agrees_with_superlu_on_an_indefinite_matrix():
+    a = _symmetric_indefinite()
+    eig = np.linalg.eigvalsh(a.toarray())
+    assert eig[0] < -1.0 and eig[-1] > 1.0 and np.abs(eig).min() > 0.05
+    solver = _pardiso_solver()
+    factor = solver.factorize(a)
+    assert factor.method == "pardiso-ldlt"
+    b = np.random.default_rng(6).standard_normal((a.shape[0], 3))
+    ref = factorize(a, "superlu")
+    for rhs in (b[:, 0], b):
+        x = factor.solve(rhs)
+        assert x.shape == rhs.shape
+        # cond(a) < 1e3 here: both solvers are backward stable, so 1e-10 is loose
+        assert np.abs(a @ x - rhs).max() < 1e-10
+        assert np.abs(x - ref.solve(rhs)).max() < 1e-10
+
+
+def test_pardiso_keeps_one_analysis_and_old_factors_stay_valid():
+    """The predictor reuses the last state's factor after Newton has factorised newer
+    tangents of the same pattern: more factors than PARDISO's slots must not make an
+    old factor solve with a newer matrix."""
+    a = _symmetric_indefinite()
+    solver = _pardiso_solver()
+    n = a.shape[0]
+    shifts = [0.0, 0.5, 1.0, 1.5, 2.0]  # 5 factors > 3 slots
+    factors = [solver.factorize(a + s * sp.identity(n, format="csr")) for s in shifts]
+    b = np.random.default_rng(7).standard_normal(n)
+    for s, factor in zip(shifts, factors, strict=True):
+        x = factor.solve(b)
+        assert np.abs((a + s * sp.identity(n)) @ x - b).max() < 1e-10
+    counts = solver.counts
+    assert counts["analyses"] == 1 and counts["factorisations"] == 5
+    assert counts["refactorisations"] >= 2  # the two evicted ones, on first use
+
+
+def test_a_new_pattern_is_analysed_and_an_old_one_is_kept():
+    a = _symmetric_indefinite()
+    wider = a.tolil()
+    wider[0, a.shape[0] - 1] = wider[a.shape[0] - 1, 0] = 0.25  # a bordered entry
+    wider = wider.tocsr()
+    solver = _pardiso_solver()
+    b = np.ones(a.shape[0])
+    fa = solver.factorize(a)
+    fw = solver.factorize(wider)
+    fa2 = solver.factorize(2.0 * a)
+    assert solver.counts["analyses"] == 2
+    assert np.abs(wider @ fw.solve(b) - b).max() < 1e-10
+    assert np.abs(2.0 * (a @ fa2.solve(b)) - b).max() < 1e-10
+    assert np.abs(a @ fa.solve(b) - b).max() < 1e-10
+
+
+@pytest.mark.filterwarnings("ignore::scipy.sparse.SparseEfficiencyWarning")
+def test_pardiso_falls_back_to_superlu_where_it_would_perturb_a_pivot():
+    """An exactly singular matrix (a zero row and column, its diagonal stored as 0):
+    PARDISO would perturb the pivot and return a finite answer to the wrong matrix; the
+    solver hands the matrix to SuperLU instead, which refuses it like before."""
+    a = _symmetric_indefinite().tolil()
+    a[10, :] = 0.0
+    a[:, 10] = 0.0
+    a = a.tocsr()
+    a[10, 10] = 0.0  # stored explicitly: PARDISO's symmetric types need the diagonal
+    assert a[10, 10] == 0.0 and 10 in a.indices[a.indptr[10]:a.indptr[11]]
+    solver = _pardiso_solver()
+    with pytest.raises(RuntimeError):
+        solver.factorize(a)
+    assert solver.counts["perturbed"] == 1
+
+
+def test_a_matrix_without_its_whole_diagonal_goes_to_superlu():
+    a = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))  # no stored diagonal
+    solver = _pardiso_solver()
+    factor = solver.factorize(a)
+    assert factor.method == "superlu"
+    assert np.allclose(factor.solve(np.array([1.0, 2.0])), [2.0, 1.0])
+
+
+def test_the_direct_solver_keeps_the_banded_lu_for_banded_matrices():
+    from solver.linear import DirectSolver
+
+    assert DirectSolver("auto").factorize(_banded_matrix()).method == "banded"
+    assert DirectSolver("superlu").factorize(_banded_matrix()).method == "superlu"
