@@ -77,22 +77,50 @@ def frame_centerline(points: np.ndarray, arclength: np.ndarray):
 
 
 def fe_centerlines(cdir, frames: list[tuple[float, str]], history: dict) -> list[dict]:
-    """Section centres of every FE frame: dicts step, n, z, s (mm), centerline (m, 3)."""
-    import meshio
+    """Section centres of every FE frame: dicts step, n, z, s (mm), centerline (m, 3).
 
+    The frames share one mesh, so its points and arclengths are read from the first
+    frame and only the displacement from the others (solver.output's VTU reader: 7 ms a
+    default-mesh frame of fig3, against meshio's 45 ms for all twenty arrays)."""
     steps = np.asarray(history["step"], dtype=float).astype(int) if history else np.array([])
     out = []
+    reference = None
     for t, name in frames:
-        frame = meshio.read(cdir.results / name)
-        pd = frame.point_data
-        if "displacement" not in pd or "arclength" not in pd:
+        wanted = ("displacement",) if reference is not None else (
+            "Points", "displacement", "arclength")
+        arrays = _frame_arrays(cdir.results / name, wanted)
+        if "displacement" not in arrays:
             continue
-        s, c = frame_centerline(frame.points + pd["displacement"], pd["arclength"])
+        if reference is None:
+            if "arclength" not in arrays:
+                continue
+            reference = (arrays["Points"], arrays["arclength"])
+        points, arclength = reference
+        if arrays["displacement"].shape != points.shape:  # not the first frame's mesh
+            arrays = _frame_arrays(cdir.results / name, ("Points", "displacement",
+                                                         "arclength"))
+            points, arclength = arrays["Points"], arrays["arclength"]
+        s, c = frame_centerline(points + arrays["displacement"], arclength)
         i = np.flatnonzero(steps == int(t))
         n = float(history["n"][i[0]]) if i.size else math.nan
         z = float(history["z"][i[0]]) if i.size else math.nan
         out.append({"step": int(t), "n": n, "z": z, "s": s, "centerline": c})
     return out
+
+
+def _frame_arrays(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The named point arrays ('Points' for the coordinates) of a frame; meshio reads
+    the layouts the fast reader does not (e.g. frames written by other tools)."""
+    from solver.output import read_vtu_point_arrays
+
+    try:
+        return read_vtu_point_arrays(path, names)
+    except ValueError:
+        import meshio
+
+        frame = meshio.read(path)
+        data = {"Points": frame.points, **frame.point_data}
+        return {k: data[k] for k in names if k in data}
 
 
 def write_contact_csv(warnings: list[dict], path: Path) -> Path:

@@ -215,3 +215,63 @@ def read_pvd(path: str | Path) -> list[tuple[float, str]]:
 
     root = ET.parse(path).getroot()
     return [(float(d.get("timestep")), d.get("file")) for d in root.iter("DataSet")]
+
+
+# ------------------------------------------------------------------------ VTU arrays back
+
+_VTU_DTYPES = {"Float64": "<f8", "Float32": "<f4", "Int64": "<i8", "Int32": "<i4",
+               "Int8": "<i1", "UInt8": "<u1", "UInt32": "<u4", "UInt64": "<u8"}
+
+
+def _zlib_blocks(text: str, header_dtype: str) -> bytes:
+    """The bytes of one binary DataArray of a zlib-compressed VTU: a base64 header
+    [blocks, block size, last block size, compressed sizes...], then the base64 of the
+    concatenated compressed blocks (VTK's vtkZLibDataCompressor layout)."""
+    import base64
+    import zlib
+
+    text = text.strip()  # one line, indented
+    size = np.dtype(header_dtype).itemsize
+    first = base64.b64decode(text[:4 * math.ceil(size / 3) + 4])  # holds the block count
+    blocks = int(np.frombuffer(first[:size], dtype=header_dtype)[0])
+    header_chars = 4 * math.ceil((3 + blocks) * size / 3)
+    header = np.frombuffer(base64.b64decode(text[:header_chars]), dtype=header_dtype)
+    data = base64.b64decode(text[header_chars:])
+    out, start = [], 0
+    for length in header[3:3 + blocks].astype(int):
+        out.append(zlib.decompress(data[start:start + length]))
+        start += length
+    return b"".join(out)
+
+
+def read_vtu_point_arrays(path: str | Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The named point arrays (and 'Points' if asked) of a zlib-compressed binary VTU as
+    written by :mod:`meshio` (the solver's frames), without decoding the others.
+
+    Reading a default-mesh frame of the fig3 run (26 k nodes, 20 arrays) with meshio took
+    45 ms; post only needs the points, the displacement and the arclength of every frame.
+    Raises ValueError for a layout it does not read (appended data, other compressors);
+    callers fall back to meshio then.
+    """
+    import re
+
+    text = Path(path).read_text(encoding="ascii", errors="strict")
+    head = re.search(r"<VTKFile[^>]*>", text)
+    if head is None or 'compressor="vtkZLibDataCompressor"' not in head.group(0):
+        raise ValueError(f"{path}: not a zlib-compressed VTU")
+    header_type = re.search(r'header_type="(\w+)"', head.group(0))
+    header_dtype = _VTU_DTYPES[header_type.group(1) if header_type else "UInt32"]
+    out: dict[str, np.ndarray] = {}
+    for m in re.finditer(r"<DataArray([^>]*)>", text):
+        attrs = dict(re.findall(r'(\w+)="([^"]*)"', m.group(1)))
+        name = attrs.get("Name")
+        if name not in names or name in out:  # cell arrays of the same name come later
+            continue
+        if attrs.get("format") != "binary":
+            raise ValueError(f"{path}: DataArray {name} is not inline binary")
+        end = text.find("</DataArray>", m.end())
+        values = np.frombuffer(_zlib_blocks(text[m.end():end], header_dtype),
+                               dtype=_VTU_DTYPES[attrs["type"]])
+        k = int(attrs.get("NumberOfComponents", "1"))
+        out[name] = values.reshape(-1, k) if k > 1 else values
+    return out

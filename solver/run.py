@@ -281,11 +281,17 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
             report.events.append(info)
             say(f"\nsolve: {row['event']} at n = {record.n:.4f} (step {record.step})")
 
-    last = {"fraction": 0.0, "step": 0}
+    def fraction(record: StepRecord) -> float:
+        stage = min(record.stage, len(seg_len) - 1)
+        return (done_before[stage] + record.arc) / total if total > 0 else 1.0
+
+    # a resumed run's bar starts where it stopped (a snap's descent reports before any
+    # new step is delivered)
+    last = {"fraction": 0.0, "step": 0} if start is None else {
+        "fraction": fraction(start), "step": start.step}
 
     def progress(record: StepRecord) -> None:
-        stage = min(record.stage, len(seg_len) - 1)
-        frac = (done_before[stage] + record.arc) / total if total > 0 else 1.0
+        frac = fraction(record)
         last.update(fraction=frac, step=record.step)
         bar.update(frac, step=record.step, n=record.n, z=record.z,
                    M=record.loads.torque, T=record.loads.tension)

@@ -107,3 +107,31 @@ def test_pvd_collection_lists_the_frames_in_step_order(series):
     mesh = reader.read()[0]
     assert mesh.n_cells == rod_mesh.n_elements
     assert float(mesh.field_data["tension"][0]) == pytest.approx(states[1].loads.tension)
+
+
+def test_the_fast_frame_reader_returns_what_vtk_reads(series, tmp_path):
+    """post reads every frame's displacement with solver.output's own VTU reader; it
+    must give VTK's arrays bit for bit, and refuse (ValueError, so that post falls back
+    to meshio) a layout it does not decode."""
+    import meshio
+
+    from solver.output import read_vtu_point_arrays
+
+    out, rod_mesh, _ = series
+    frames = sorted(out.glob("*.vtu"))
+    assert len(frames) == 2
+    for path in frames:
+        grid, _, points = _read_vtu(path)
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        fast = read_vtu_point_arrays(path, ("Points", "displacement", "arclength",
+                                            "handedness"))
+        assert np.array_equal(fast["Points"], vtk_to_numpy(grid.GetPoints().GetData()))
+        for name in ("displacement", "arclength", "handedness"):
+            assert fast[name].dtype == points[name].dtype
+            assert np.array_equal(fast[name], points[name])
+    assert np.abs(fast["displacement"]).max() > 0  # the stretched state, not zeros
+    ascii_frame = tmp_path / "ascii.vtu"
+    meshio.write(ascii_frame, meshio.read(frames[0]), binary=False)
+    with pytest.raises(ValueError):
+        read_vtu_point_arrays(ascii_frame, ("displacement",))
