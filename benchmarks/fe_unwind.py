@@ -3,13 +3,15 @@ follower: wall time, steps, Newton iterations, and where the time goes.
 
     python benchmarks/fe_unwind.py [CASE_DIR] [--start CHECKPOINT] [--save FILE] [--steps]
                                    [--linear-solver auto|superlu|pardiso] [--max-steps K]
+                                   [--threads K]
 
 CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
 the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
 a snap alone). --steps prints a line per converged step. --linear-solver overrides the
 case's [solver] linear_solver (two runs side by side compare solvers); --max-steps stops
-after K converged steps. Ctrl-C prints the figures so far. Nothing is written; asserts
-nothing (the physics checks are in tests/).
+after K converged steps; --threads overrides [solver] threads (the element kernels'
+threads; PARDISO's are MKL_NUM_THREADS's). Ctrl-C prints the figures so far. Nothing is
+written; asserts nothing (the physics checks are in tests/).
 
 Buckets (wall seconds, inclusive of what they call): energy / gradient / tangent
 assembly (FERod evaluations at levels 0/1/2, cache hits excluded), factorisations,
@@ -33,7 +35,7 @@ from helixfem.case import load_case
 from solver.hyperelastic import FERod
 from solver.output import read_checkpoint, write_checkpoint
 from solver.path import PathError, controls_from_case, follow_path, waypoints_from_case
-from solver.run import record_from_arrays, record_to_arrays
+from solver.run import kernel_threads, record_from_arrays, record_to_arrays
 
 TIMES: dict[str, float] = defaultdict(float)
 COUNTS: dict[str, int] = defaultdict(int)
@@ -101,6 +103,7 @@ def main() -> None:
     ap.add_argument("--linear-solver", choices=linear.METHODS,
                     help="override the case's [solver] linear_solver")
     ap.add_argument("--max-steps", type=int, default=0, help="stop after K steps")
+    ap.add_argument("--threads", type=int, help="override the case's [solver] threads")
     args = ap.parse_args()
 
     from solver.run import load_or_build_mesh
@@ -115,7 +118,9 @@ def main() -> None:
         rod_mesh = build_rod_mesh(case.geometry, case.mesh)
     else:
         rod_mesh = load_or_build_mesh(case, mesh_dir, print)
-    model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order)
+    threads = kernel_threads(case.solver.threads if args.threads is None else args.threads)
+    model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
+                  threads=threads)
     _instrument(model)
     start = record_from_arrays(read_checkpoint(args.start)) if args.start else None
     records = []
@@ -144,7 +149,8 @@ def main() -> None:
         print("interrupted" if not args.max_steps or len(records) < args.max_steps
               else f"stopped after {len(records)} steps")
     _report(time.perf_counter() - t0, records, model)
-    print(f"linear solver {solver.method}: {solver.counts or 'no PARDISO'}")
+    print(f"linear solver {solver.method}: {solver.counts or 'no PARDISO'}; "
+          f"element kernel threads {threads}")
 
 
 if __name__ == "__main__":

@@ -248,6 +248,10 @@ class SolverSpec:
     section_rotations: bool = _key(
         True, "the FE solvers move each cross-section by its exact rigid rotation "
         "(solver.chart.section_rotation_move) instead of by the linearised step")
+    threads: int = _key(
+        0, "threads evaluating the FE element kernels (0: the cores this process may use; "
+        "PARDISO's threads are MKL_NUM_THREADS's)",
+        check=lambda x: 0 <= x <= 256, allowed="an integer in [0, 256]")
     snap_iterations: int = _key(
         20000,
         "iteration budget of a snap's energy descent (the coarse fig3 rod's injection took "

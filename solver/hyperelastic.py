@@ -74,8 +74,14 @@ class FERod:
 
     def __init__(self, rod_mesh, geometry, material, quadrature_order: int = 0,
                  chunk: int = asm.DEFAULT_CHUNK, skfem_mesh=None, tangent: str = "auto",
-                 exact_below: float = 1e-2, pressure_below: float = 2.0):
+                 exact_below: float = 1e-2, pressure_below: float = 2.0, threads: int = 1):
         self.rod_mesh = rod_mesh
+        # element chunks evaluated by this many threads (numpy's kernels release the
+        # GIL). The sums are taken in chunk order, so the same chunks give the same bits
+        # on any number of threads; with threads > 1 the chunk is capped so that every
+        # thread has one, which can change the last bits against threads = 1.
+        self.threads = max(int(threads), 1)
+        self._pool = None
         self.geometry = geometry
         self.material = material
         self.law = mat.NeoHookean.from_material(material)
@@ -84,6 +90,8 @@ class FERod:
         self.tangent = tangent
         self.exact_below = float(exact_below)
         self.pressure_below = float(pressure_below)
+        if self.threads > 1:  # at least one chunk per thread
+            chunk = min(chunk, -(-len(rod_mesh.cells) // self.threads))
         self.assembly = asm.HexAssembly(rod_mesh.points, rod_mesh.cells, rod_mesh.order,
                                         intorder=quadrature_order, skfem_mesh=skfem_mesh,
                                         chunk=chunk)
@@ -195,11 +203,13 @@ class FERod:
                  if level >= 2 else None)
         admissible = True
         max_pressure = 0.0
-        for sl in a.chunks():
-            r = asm.mixed_neo_hookean(self.law, a.grad[sl], a.dV[sl], self.modes,
-                                      self.mass_inv[sl], ue[sl], want_force=level >= 1,
-                                      want_stiffness=level >= 2, grad_aqj=a.grad_aqj[sl],
-                                      pressure_geometric=geometric)
+        def kernel(sl):
+            return sl, asm.mixed_neo_hookean(
+                self.law, a.grad[sl], a.dV[sl], self.modes, self.mass_inv[sl], ue[sl],
+                want_force=level >= 1, want_stiffness=level >= 2, grad_aqj=a.grad_aqj[sl],
+                pressure_geometric=geometric)
+
+        for sl, r in self._map(kernel, list(a.chunks())):
             energy += float(r.energy.sum())
             admissible &= r.admissible
             max_pressure = max(max_pressure, r.max_pressure)
@@ -219,6 +229,16 @@ class FERod:
         self._cache_x = x.copy()
         self._cache = out
         return out
+
+    def _map(self, fn, items):
+        """fn over items, in order; on ``threads`` threads when there are several."""
+        if self.threads == 1 or len(items) < 2:
+            return map(fn, items)
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="assembly")
+        return self._pool.map(fn, items)
 
     def near_equilibrium(self, x: np.ndarray, gradient: np.ndarray) -> bool:
         """‖g_free‖_∞ ≤ exact_below · ‖g_clamped‖_∞: where 'auto' uses the exact Hessian

@@ -14,6 +14,7 @@ there instead of from the start; the file is removed once the snap is over.
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -205,6 +206,16 @@ class DescentFile(DescentStore):
         self.path.unlink(missing_ok=True)
 
 
+def kernel_threads(threads: int) -> int:
+    """[solver] threads, with 0 meaning the cores this process may run on."""
+    if threads > 0:
+        return threads
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
                say: Callable[[str], None] = print, progress_stream=None) -> int:
     """Run the FE path following of ``case`` in the case directory ``cdir``.
@@ -221,7 +232,8 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
 
     resuming = prepare_results(cdir, RESULT_FILES, resume, overwrite)
     rod_mesh = load_or_build_mesh(case, cdir, say)
-    model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order)
+    model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
+                  threads=kernel_threads(case.solver.threads))
     stations = section_stations(rod_mesh)  # once: the contact gap's centerline stations
     waypoints = waypoints_from_case(case)
     controls = controls_from_case(case)

@@ -407,3 +407,16 @@ def _solve_step(model, x, n, z):
     x[free] += factorize(H[free][:, free], "superlu").solve(-(g[free] + H[free][:, cl] @ dc))
     x[cl] += dc
     return _newton(model, x, cl)
+
+
+def test_threaded_element_kernels_give_the_serial_result_bit_for_bit(helix):
+    """[solver] threads evaluates element chunks concurrently; the sums are taken in
+    chunk order, so energy, forces and tangent must be identical, not merely close."""
+    serial = FERod(helix.rod_mesh, helix.geometry, MATERIAL, chunk=5)
+    threaded = FERod(helix.rod_mesh, helix.geometry, MATERIAL, chunk=5, threads=3)
+    assert serial.assembly.n_elements > 3 * 5  # several chunks per thread
+    x = _turn_predictor(serial, 0.05)
+    assert serial.energy(x) == threaded.energy(x) > 0
+    assert np.array_equal(serial.gradient(x), threaded.gradient(x))
+    hs, ht = serial.hessian(x), threaded.hessian(x)
+    assert np.array_equal(hs.indptr, ht.indptr) and np.array_equal(hs.data, ht.data)
