@@ -7,6 +7,7 @@ object (``solve(b)``) is the unit handed around, not a one-shot ``spsolve``.
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -164,6 +165,7 @@ class DirectSolver:
         self.method = method
         resolve_method(method)
         self._pardiso = None
+        self.fallbacks = 0  # matrices PARDISO handed to SuperLU
         if method == "pardiso" or (method == "auto" and pardiso_available()):
             self._pardiso = PardisoLDLT()
 
@@ -177,12 +179,16 @@ class DirectSolver:
             factor = self._pardiso.factorize(a)
             if factor is not None:
                 return factor
+            self.fallbacks += 1
         return _superlu(a)
 
     @property
     def counts(self) -> dict[str, int]:
-        """Analyses, numeric factorisations and SuperLU fallbacks of the PARDISO part."""
-        return {} if self._pardiso is None else dict(self._pardiso.counts)
+        """PARDISO's analyses, numeric factorisations, refactorisations of evicted
+        factors, perturbed-pivot refusals, and the matrices given to SuperLU instead."""
+        if self._pardiso is None:
+            return {}
+        return {**self._pardiso.counts, "fallbacks": self.fallbacks}
 
 
 def as_direct_solver(method: str | DirectSolver) -> DirectSolver:
@@ -256,6 +262,13 @@ class _PardisoPattern:
         self.iparm[1] = 2  # METIS nested dissection
         self.iparm[7] = 0  # no iterative refinement
         self.iparm[9] = 8  # pivot perturbation 1e-8 (the symmetric default), detected below
+        diagonal = upper.diagonal()
+        if np.any(diagonal == 0.0):
+            # a saddle-point matrix (the bordered tangent's zero corner): symmetric
+            # weighted matching and scaling pair the zero pivot with its row before the
+            # factorisation, where pivoting within supernodes alone may meet it first
+            self.iparm[10] = 1
+            self.iparm[12] = 1
         self.iparm[34] = 0  # one-based indices
         self.maxfct = slots
         self._owner = [None] * slots  # the data array factorised in each slot
@@ -270,8 +283,6 @@ class _PardisoPattern:
                 and np.array_equal(a.indices, self.indices))
 
     def _run(self, phase: int, mnum: int, data: np.ndarray, b: np.ndarray | None = None):
-        import ctypes
-
         n = self.shape[0]
         b = np.zeros((n, 1)) if b is None else np.asfortranarray(b, dtype=float)
         x = np.zeros_like(b)
@@ -336,4 +347,7 @@ class _PardisoPattern:
         self._handle = None
 
     def __del__(self):
-        self.release()
+        try:
+            self.release()
+        except Exception:  # at interpreter shutdown MKL may be gone already
+            pass

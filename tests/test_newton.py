@@ -239,3 +239,25 @@ def test_chord_steps_reach_the_same_minimum_with_fewer_factorisations():
     for res in runs.values():
         assert res.converged and res.x[0] == pytest.approx(theta(w), abs=1e-9)
     assert runs[4].iterations <= runs[0].iterations
+
+
+def test_constrained_minimum_factorises_its_bordered_tangent_with_pardiso():
+    """The bordered tangent [[H_ff, d], [dᵀ, 0]] stores its zero corner, which PARDISO's
+    symmetric LDLᵀ needs (without it the matrix went to SuperLU, which filled > 20 GB on
+    the default-mesh rod); the answer is the closed form's, as with SuperLU."""
+    pytest.importorskip("pypardiso")
+    from solver.linear import DirectSolver
+    from solver.newton import constrained_minimum
+
+    m = Column()
+    w, theta0 = 0.5, 0.2
+    solver = DirectSolver("pardiso")
+    res = constrained_minimum(m, np.array([0.0, 0.0, w]), np.zeros(3), np.array([1.0, 0.0]),
+                              theta0, NewtonControls(tolerance=1e-12), solver)
+    s_exact = m.kt * (w - 2 * m.l * (1 - math.cos(theta0))) / (m.kc + m.kt)
+    assert res.converged
+    assert np.allclose(res.x, [theta0, s_exact, w], atol=1e-12)
+    counts = solver.counts
+    # two patterns: at θ = 0 the column's H_ff has an exact zero off the diagonal
+    assert counts["fallbacks"] == 0 and counts["perturbed"] == 0
+    assert counts["analyses"] >= 1 and counts["factorisations"] >= 2
