@@ -227,12 +227,22 @@ class PardisoLDLT:
         if pattern is None:
             if not _full_diagonal(a):  # PARDISO's symmetric types need every a_ii stored
                 return None
+            if not _symmetric(a):  # the upper triangle alone would be solved wrongly
+                return None
             pattern = _PardisoPattern(self._pypardiso, a, self.slots, self.counts)
             self._patterns.insert(0, pattern)
             for old in self._patterns[self.PATTERNS:]:
                 old.release()
             del self._patterns[self.PATTERNS:]
         return pattern.factorize(a.data[pattern.upper])
+
+
+def _symmetric(a: sp.csr_matrix) -> bool:
+    """Symmetric to round-off (checked on a pattern's first matrix: the tangents of a
+    path keep their symmetry, while a caller's nonsymmetric matrix keeps its pattern
+    out of PARDISO's symmetric solver)."""
+    scale = float(np.abs(a.data).max(initial=0.0))
+    return float(abs(a - a.T).max()) <= 1e-10 * scale
 
 
 def _full_diagonal(a: sp.csr_matrix) -> bool:

@@ -156,3 +156,16 @@ def test_the_direct_solver_keeps_the_banded_lu_for_banded_matrices():
 
     assert DirectSolver("auto").factorize(_banded_matrix()).method == "banded"
     assert DirectSolver("superlu").factorize(_banded_matrix()).method == "superlu"
+
+
+def test_a_nonsymmetric_matrix_is_not_given_to_the_symmetric_solver():
+    """PARDISO's LDLᵀ reads the upper triangle only; a nonsymmetric matrix would be
+    solved as another matrix without an error, so its pattern goes to SuperLU."""
+    a = _symmetric_indefinite().tolil()
+    a[0, 5] += 1.0  # (5, 0) unchanged
+    a = a.tocsr()
+    solver = _pardiso_solver()
+    factor = solver.factorize(a)
+    assert factor.method == "superlu" and solver.counts["fallbacks"] == 1
+    b = np.ones(a.shape[0])
+    assert np.abs(a @ factor.solve(b) - b).max() < 1e-10
