@@ -562,7 +562,7 @@ def constrained_minimum(
     column = sp.csr_matrix(d[:, None])
     # the zero corner stored explicitly: PARDISO's symmetric LDLᵀ needs every diagonal
     # entry in the pattern. SuperLU on this matrix (one dense row and column) filled
-    # > 20 GB on the 78 k-dof rod and was killed; PARDISO took 0.7 s (solver/linear.py).
+    # > 20 GB on the 78 k-dof rod and was killed; PARDISO takes ~1 s (solver/linear.py).
     corner = sp.csr_matrix(([0.0], ([0], [0])), shape=(1, 1))
     for iterations in range(controls.max_iterations + 1):
         c = float(d @ (x[f] - reference[f])) - offset * dd
