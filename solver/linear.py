@@ -53,9 +53,14 @@ def resolve_method(method: str) -> str:
     return method
 
 
+def _row_of_entries(a: sp.csr_matrix) -> np.ndarray:
+    """The row of each stored entry of a CSR matrix, (nnz,)."""
+    return np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+
+
 def half_bandwidths(a: sp.csr_matrix) -> tuple[int, int]:
     """(kl, ku): the number of sub- and super-diagonals holding the nonzeros of ``a``."""
-    rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+    rows = _row_of_entries(a)
     offset = a.indices - rows
     if offset.size == 0:
         return 0, 0
@@ -246,7 +251,7 @@ def _symmetric(a: sp.csr_matrix) -> bool:
 
 
 def _full_diagonal(a: sp.csr_matrix) -> bool:
-    rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+    rows = _row_of_entries(a)
     return int(np.count_nonzero(a.indices == rows)) == a.shape[0]
 
 
@@ -256,7 +261,7 @@ class _PardisoPattern:
     def __init__(self, pypardiso, a: sp.csr_matrix, slots: int, counts: dict):
         self.shape = a.shape
         self.indptr, self.indices = a.indptr.copy(), a.indices.copy()
-        rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+        rows = _row_of_entries(a)
         self.upper = np.flatnonzero(a.indices >= rows)
         upper = sp.csr_matrix((a.data[self.upper], a.indices[self.upper],
                                np.concatenate([[0], np.cumsum(np.bincount(
