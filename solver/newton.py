@@ -1,6 +1,6 @@
 """Equilibrium and energy-minimisation solvers on the free dofs of a ``ClampedModel``.
 
-Three solvers share one convergence test and one block split of the tangent:
+Four solvers share one convergence test and one block split of the tangent:
 
 - :func:`newton_solve` — Newton's method for g_f(x) = 0 at fixed clamp values, with a
   backtracking line search. Used along a stable branch: it finds the equilibrium nearest
@@ -10,6 +10,9 @@ Three solvers share one convergence test and one block split of the tangent:
   back onto the saddle it started below (see the docstring for the measured reason).
 - :func:`constrained_minimum` — Newton on E with one linear constraint (bordered
   tangent): the minima at a fixed amplitude of a critical mode, which the snap follows.
+- :func:`soft_mode_solve` — the equilibrium near a state with one very soft mode: the
+  constrained minima at amplitudes of that mode, the amplitude moved until the
+  constraint's multiplier vanishes (the path follower's corrector on soft stretches).
 
 Convergence (both): ‖g_f‖ ≤ tol · max(‖g_c‖, force_floor), i.e. relative to the reaction
 scale at the clamps, in the units of the gradient (N for the FE rod). An absolute
@@ -40,6 +43,7 @@ __all__ = [
     "minimize_energy",
     "constrained_minimum",
     "ConstrainedResult",
+    "soft_mode_solve",
     "residual_resolution",
     "set_clamps",
 ]
@@ -521,7 +525,9 @@ class ConstrainedResult:
 
     x, converged, iterations, energy, gradient as in NewtonResult; multiplier μ of the
     constraint (g_f + μ·direction = 0), so that the energy along the family of constrained
-    minima changes as dE/d(offset) = −μ·|direction|²."""
+    minima changes as dE/d(offset) = −μ·|direction|². curvature: d²E/d(offset)² along
+    that family at x, N/mm·|direction|⁴ (with ``curvature=True``: the bordered tangent
+    at x solved for a unit change of the offset gives dμ/d(offset); else NaN)."""
 
     x: np.ndarray
     converged: bool
@@ -529,6 +535,7 @@ class ConstrainedResult:
     energy: float
     gradient: np.ndarray | None
     multiplier: float
+    curvature: float = math.nan
 
 
 def constrained_minimum(
@@ -540,6 +547,7 @@ def constrained_minimum(
     controls: NewtonControls = NewtonControls(),
     linear_solver: str = "auto",
     blocks: FreeBlocks | None = None,
+    curvature: bool = False,
 ) -> ConstrainedResult:
     """Newton on the Lagrangian E + μ·c with c = direction·(x_f − reference_f) −
     offset·|direction|², over the free dofs, from x0 (bordered tangent
@@ -548,7 +556,8 @@ def constrained_minimum(
     (Armijo with halving; a trial with E = inf is rejected; x + dx, not the model's
     retract, which would leave the plane at second order). Used to follow a soft
     critical mode far from a saddle, where a straight move along the mode meets the stiff
-    modes at second order (see solver.stability.snap_to_stable)."""
+    modes at second order (see solver.stability.snap_to_stable). ``curvature``: also
+    return d²E/d(offset)² at the minimum found (one more factorisation, counted)."""
     blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
     f = blocks.free
     d = np.asarray(direction, dtype=float)
@@ -564,6 +573,20 @@ def constrained_minimum(
     # entry in the pattern. SuperLU on this matrix (one dense row and column) filled
     # > 20 GB on the 78 k-dof rod and was killed; PARDISO takes ~1 s (solver/linear.py).
     corner = sp.csr_matrix(([0.0], ([0], [0])), shape=(1, 1))
+
+    def bordered_at(h_ff):
+        return sp.bmat([[h_ff, column], [column.T, corner]], format="csr")
+
+    def second_derivative(h_ff) -> float:
+        # differentiating g_f + μd = 0 and d·x_f = offset·|d|² in the offset:
+        # [[H, d], [dᵀ, 0]]·(dx, dμ) = (0, |d|²), and d²E/d(offset)² = −|d|²·dμ
+        factor = _try_factorize(bordered_at(h_ff), linear_solver)
+        if factor is None:
+            return math.nan
+        unit = np.zeros(f.size + 1)
+        unit[-1] = dd
+        return -dd * float(np.asarray(factor.solve(unit), dtype=float)[-1])
+
     for iterations in range(controls.max_iterations + 1):
         c = float(d @ (x[f] - reference[f])) - offset * dd
         r = g[f] + mu * d
@@ -572,11 +595,13 @@ def constrained_minimum(
         h_ff, _ = blocks.split(model.hessian(x))
         small_c = abs(c) <= 1e-12 * max(abs(offset) * dd, 1e-300) + 1e-14 * math.sqrt(dd)
         if small_c and (rn <= controls.tolerance * scale or rn <= _roundoff_level(h_ff, x)):
-            return ConstrainedResult(x, True, iterations, e, g, mu)
+            if not curvature:
+                return ConstrainedResult(x, True, iterations, e, g, mu)
+            return ConstrainedResult(x, True, iterations + 1, e, g, mu,
+                                     second_derivative(h_ff))
         if iterations == controls.max_iterations:
             break
-        bordered = sp.bmat([[h_ff, column], [column.T, corner]], format="csr")
-        factor = _try_factorize(bordered, linear_solver)
+        factor = _try_factorize(bordered_at(h_ff), linear_solver)
         if factor is None:
             break
         sol = np.asarray(factor.solve(-np.concatenate([r, [c]])), dtype=float)
@@ -606,3 +631,107 @@ def constrained_minimum(
         x, e, g, mu = y, ey, gy, mu + alpha * dmu
     return ConstrainedResult(x, False, controls.max_iterations, e, g, mu)
 
+
+
+#: rounds (constrained minima) of soft_mode_solve before it gives up
+SOFT_MODE_ROUNDS = 30
+
+
+def soft_mode_solve(
+    model,
+    x0: np.ndarray,
+    mode: np.ndarray,
+    curvature: float,
+    max_move: float,
+    controls: NewtonControls = NewtonControls(),
+    linear_solver: str = "auto",
+    blocks: FreeBlocks | None = None,
+) -> NewtonResult:
+    """The equilibrium near ``x0`` when the tangent has one very soft mode.
+
+    ``mode`` (over the free dofs) is that mode at a nearby state and ``curvature`` its
+    eigenvalue there (N/mm, > 0). With φ = mode/|mode|, F(a) = min E on the plane
+    φ·(x_f − x0_f) = a is found by :func:`constrained_minimum` (Newton on the stiff
+    modes, quadratically convergent however soft φ is), and the scalar a is moved until
+    F′(a) = −μ, the multiplier, vanishes: then g_f = −μφ = 0 and the constrained minimum
+    is an equilibrium. The moves are Newton steps on F′ with F″ the secant of the last
+    two rounds (``curvature`` at first; after a move that was not such a step, the exact
+    F″ from the bordered tangent, ConstrainedResult.curvature; a value that is not
+    positive is replaced by the last positive one, so every move goes down F), bisected
+    back into the last bracket of a sign change of μ, and no longer than ``max_move``
+    (mm) on any dof. A constrained minimum that fails is retried from the last one with
+    half the move (three times). Why the exact F″ only there: a secant across a capped
+    move spans a strongly curved F′ (the quartic valley of tests/test_newton.py crept
+    towards its root by ~1e-3 a round), while on the FE rod the secants converge in 2–5
+    rounds and the exact F″ costs a factorisation a round (ci rod past its
+    absorption, 10 steps: 82 iterations with it every round, 59 without).
+
+    Why: near an almost-fold of the clamped rod (the 3-coil ci rod just past its
+    absorption, λ_min down to 3e-10 N/mm) the equilibrium moves along the soft mode by
+    millimetres per 1e-3 turn. Newton's step along that mode is the residual over λ,
+    far outside the region where the energy is quadratic in it, and both Newton and the
+    Levenberg–Marquardt descent failed on most steps there: 30 steps, 733 iterations.
+    Split off, the soft amplitude is a scalar root, found in 2–5 rounds of 1–7
+    iterations each: 11 steps, 57 iterations over the same stretch (measured
+    2026-12-13, see solver.path._correct).
+
+    Returns a NewtonResult: converged when ‖g_f‖ ≤ tolerance·max(‖g_c‖, floor);
+    ``iterations`` counts the bordered factorisations of all rounds.
+    """
+    blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
+    f = blocks.free
+    phi = np.asarray(mode, dtype=float)
+    phi = phi / float(np.linalg.norm(phi))
+    largest = float(np.max(np.abs(phi)))
+    move_cap = float(max_move) / largest if largest > 0 else math.inf
+    k = float(curvature)
+    if not (k > 0 and math.isfinite(k)):
+        raise ValueError(f"soft_mode_solve needs a positive curvature, got {curvature}")
+    x0 = np.asarray(x0, dtype=float)
+    a, start, iterations = 0.0, x0, 0
+    seen: list[tuple[float, float]] = []  # (a, μ) of the converged rounds
+    last = None  # the last converged constrained minimum
+    failures = 0
+    guessed = False  # was the last move capped or bisected (not a Newton step on F′)?
+    for _ in range(SOFT_MODE_ROUNDS):
+        cm = constrained_minimum(model, start, x0, phi, a, controls, linear_solver, blocks,
+                                 curvature=guessed)
+        iterations += cm.iterations
+        if not cm.converged:
+            if last is None or failures == 3:
+                break
+            failures += 1
+            a = 0.5 * (a + seen[-1][0])  # half the move, from the last minimum
+            start = last.x.copy()
+            start[f] += (a - seen[-1][0]) * phi
+            continue
+        last, mu = cm, cm.multiplier
+        scale = _scale(cm.gradient, blocks, controls)
+        r = float(np.linalg.norm(cm.gradient[f]))
+        if r <= controls.tolerance * scale:
+            return NewtonResult(cm.x, True, iterations, "converged", [r], scale, cm.energy,
+                                cm.gradient)
+        if cm.curvature > 0 and math.isfinite(cm.curvature):
+            k = cm.curvature
+        elif seen and a != seen[-1][0]:
+            secant = -(mu - seen[-1][1]) / (a - seen[-1][0])
+            if secant > 0:
+                k = secant
+        seen.append((a, mu))
+        newton_move = mu / k
+        target = a + min(max(newton_move, -move_cap), move_cap)
+        guessed = abs(newton_move) > move_cap
+        opposite = [b for b, m in seen if m * mu < 0]
+        if opposite:
+            # the root lies between a and the nearest amplitude of the other sign
+            b = min(opposite, key=lambda v: abs(v - a))
+            if not min(a, b) < target < max(a, b):
+                target, guessed = 0.5 * (a + b), True
+        start = cm.x.copy()
+        start[f] += (target - a) * phi
+        a = target
+    if last is None:
+        return NewtonResult(x0, False, iterations, "max_iterations")
+    return NewtonResult(last.x, False, iterations, "max_iterations",
+                        [float(np.linalg.norm(last.gradient[f]))], math.nan, last.energy,
+                        last.gradient)

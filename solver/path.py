@@ -12,7 +12,9 @@ it is found. One load step from the equilibrium x_A at (n_A, z_A) to (n_B, z_B):
    used by 'quadratic' where there is no state before: the first step of a segment,
    after a snap). See _predict for the
    measurement on the FE rod.
-2. Corrector — Newton with line search (solver.newton.newton_solve).
+2. Corrector — Newton with line search (solver.newton.newton_solve); from a state with a
+   soft mode, first that mode split off (solver.newton.soft_mode_solve), then the energy
+   descent, then Newton (see _correct).
 3. Stability — the lowest eigenvalues of H_ff at the new state, from the factorisation
    that also serves the next predictor (solver.stability.linearise).
 4. Step control — in the normalised plane (n/n_scale, z/z_scale) = (n/|n0|, z/L):
@@ -57,6 +59,7 @@ from solver.newton import (
     minimize_energy,
     newton_solve,
     set_clamps,
+    soft_mode_solve,
 )
 from solver.stability import Linearisation, classify_event, linearise, snap_to_stable
 
@@ -458,7 +461,8 @@ def follow_path(
             state.x_previous, state.arc_previous = None, math.nan  # new direction
             continue
         state = _advance(model, state, segments, controls, blocks, linear_solver, stability,
-                         amplitude, lin_at, deliver, result, descent_store)
+                         amplitude, lin_at, deliver, result, descent_store,
+                         length_scale if length_scale > 0 else 1.0)
     result.completed = True
     return result
 
@@ -534,8 +538,9 @@ def _lower_energy(model, y_a: np.ndarray, y_b: np.ndarray) -> np.ndarray:
 
 
 def _advance(model, state, segments, controls, blocks, linear_solver, stability, amplitude,
-             lin_at, deliver, result, store=None) -> _State:
-    """One accepted step (with its cuts, and a snap if the path lost stability)."""
+             lin_at, deliver, result, store=None, length_scale: float = 1.0) -> _State:
+    """One accepted step (with its cuts, and a snap if the path lost stability).
+    length_scale (mm) bounds the soft-mode corrector's moves (_correct)."""
     stage, arc = state.stage, state.arc
     seg_len = segments.lengths[stage]
     h_try = min(state.h, controls.max_step_on(stage))
@@ -548,7 +553,9 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         step_len = remaining if landing else h_try
         n_new, z_new = segments.point(stage, arc_new)
         y = _predict(model, state, stage, arc_new, n_new, z_new, segments, controls, blocks)
-        res = _correct(model, y, controls, linear_solver, blocks, _soft(state.lin))
+        soft = _soft(state.lin)
+        res = _correct(model, y, controls, linear_solver, blocks, soft,
+                       _soft_mode(state.lin) if soft else None, length_scale)
         newton_iterations += res.iterations
         failure, lin_new = "newton", None
         if res.converged and _jumped(state, res, blocks, controls):
@@ -608,12 +615,29 @@ def _soft(lin: Linearisation | None) -> bool:
     return 0.0 < lam1 < SOFT_RATIO * lam2
 
 
+def _soft_mode(lin: Linearisation) -> tuple[np.ndarray, float] | None:
+    """(mode, λ1) of a soft state for the split corrector, or None without a mode."""
+    if lin.mode is None or not lin.min_eigenvalue > 0:
+        return None
+    return lin.mode, lin.min_eigenvalue
+
+
 def _correct(model, y, controls: PathControls, linear_solver, blocks,
-             soft: bool = True) -> NewtonResult:
+             soft: bool = True, soft_mode: tuple[np.ndarray, float] | None = None,
+             max_move: float = 1.0) -> NewtonResult:
     """The equilibrium nearest the predictor y: Newton; from a state with a ``soft``
     mode (_soft) the Levenberg–Marquardt descent of the energy first, with
     ``controls.descent_corrector`` iterations, and Newton from the same y only if it
-    fails.
+    fails. Before both, when ``soft_mode`` = (mode, λ) of that state is given, the
+    soft mode split off (solver.newton.soft_mode_solve, moves ≤ ``max_move`` mm).
+
+    Why the split first: past the ci rod's absorption the path passes an almost-fold
+    (λ_min 3e-10 N/mm), where the state moves millimetres along the soft mode per 1e-3
+    turn and the descent and Newton both failed on most steps. Measured on the ci rod
+    from the state after its injection (n = 1.32) to n = −0.3, side by side:
+    87 steps, 750 iterations, 245 s without the split; 56 steps, 492 iterations, 152 s
+    with it (the stretch around the almost-fold alone: 733 → 57 iterations). On the
+    plateau the split converges in the descent's ~8–10 iterations.
 
     Why: on the plateau of the mixed state the perversion's translation is a mode of
     λ ~ 1e-8 N/mm (measured on the ci rod at n ≈ 0), and a predictor's error along it
@@ -634,15 +658,23 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     side by side, 25 steps of the ci rod past its absorption (λ_min 2e-7 → 6e-10
     N/mm): 620 iterations and 243 s descent-first, 795 and 283 s Newton-first; the
     Kirchhoff rod's whole protocol, same events: 1 888 → 1 761 iterations (ci),
-    6 265 → 6 083 (fig3 coarse). The iterations reported are those of both solvers."""
+    6 265 → 6 083 (fig3 coarse). The iterations reported are those of all solvers
+    tried."""
+    spent = 0
+    if soft and soft_mode is not None:
+        split = soft_mode_solve(model, y, soft_mode[0], soft_mode[1], max_move,
+                                controls.newton, linear_solver, blocks)
+        if split.converged:
+            return split
+        spent = split.iterations
     if soft and controls.descent_corrector > 0:
         budget = replace(controls.newton, descent_iterations=controls.descent_corrector)
         alt = minimize_energy(model, y, budget, linear_solver, blocks)
         if alt.converged or alt.reason in ("inadmissible", "nan"):
-            return alt
-        res = newton_solve(model, y, controls.newton, linear_solver, blocks)
-        return replace(res, iterations=res.iterations + alt.iterations)
-    return newton_solve(model, y, controls.newton, linear_solver, blocks)
+            return replace(alt, iterations=alt.iterations + spent)
+        spent += alt.iterations
+    res = newton_solve(model, y, controls.newton, linear_solver, blocks)
+    return replace(res, iterations=res.iterations + spent)
 
 
 def _jumped(state: _State, res: NewtonResult, blocks: FreeBlocks,

@@ -261,3 +261,85 @@ def test_constrained_minimum_factorises_its_bordered_tangent_with_pardiso():
     # two patterns: at θ = 0 the column's H_ff has an exact zero off the diagonal
     assert counts["fallbacks"] == 0 and counts["perturbed"] == 0
     assert counts["analyses"] >= 1 and counts["factorisations"] >= 2
+
+
+class CurvedSoftValley:
+    """Free (q, p), clamp w: E = ½εq² + ¼q⁴ − qw + ½K(p − cq²)². The soft direction q
+    (λ = ε at q = 0) runs along the curved valley p = cq², stiff across it (K). The
+    equilibrium: p = cq² and q³ + εq = w, whatever K and c."""
+
+    n_dofs = 3
+    clamped = np.array([2])
+
+    def __init__(self, eps=1e-10, stiff=1e3, c=2.0):
+        self.eps, self.k, self.c = eps, stiff, c
+
+    def energy(self, x):
+        q, p, w = x
+        return float(0.5 * self.eps * q * q + 0.25 * q**4 - q * w
+                     + 0.5 * self.k * (p - self.c * q * q) ** 2)
+
+    def gradient(self, x):
+        q, p, w = x
+        s = p - self.c * q * q
+        return np.array([self.eps * q + q**3 - w - 2 * self.c * q * self.k * s,
+                         self.k * s, -q])
+
+    def hessian(self, x):
+        q, p, _ = x
+        s = p - self.c * q * q
+        c, k = self.c, self.k
+        hqq = self.eps + 3 * q * q + k * (4 * c * c * q * q - 2 * c * s)
+        return sp.csr_matrix(np.array([[hqq, -2 * c * q * k, -1.0],
+                                       [-2 * c * q * k, k, 0.0], [-1.0, 0.0, 0.0]]))
+
+
+def test_constrained_minimum_curvature_is_the_second_derivative_of_the_family():
+    """F(a) = min E at q = a is ½εa² + ¼a⁴ − aw in the valley (p = ca²), so
+    F″(a) = ε + 3a², which the bordered tangent at the minimum returns (1e-9: round-off
+    of the solve, relative to the stiff K = 1e3)."""
+    from solver.newton import constrained_minimum
+
+    m = CurvedSoftValley()
+    for a in (0.0, 0.05, 0.3):
+        res = constrained_minimum(m, np.array([0.0, 0.0, 1e-3]), np.zeros(3),
+                                  np.array([1.0, 0.0]), a, NewtonControls(tolerance=1e-12),
+                                  "superlu", curvature=True)
+        assert res.converged
+        assert res.x[1] == pytest.approx(m.c * a * a, abs=1e-12)
+        assert res.curvature == pytest.approx(m.eps + 3 * a * a, rel=1e-9, abs=1e-12)
+    plain = constrained_minimum(m, np.array([0.0, 0.0, 1e-3]), np.zeros(3),
+                                np.array([1.0, 0.0]), 0.3, NewtonControls(tolerance=1e-12),
+                                "superlu")
+    assert math.isnan(plain.curvature) and plain.iterations == res.iterations - 1
+
+
+def test_soft_mode_solve_converges_where_newton_does_not():
+    """From the clamp moved (q = p = 0, w = 1e-3), Newton's first step along q is
+    r/ε = 1e7 and its line search cannot shorten it enough; the split solver takes the
+    root of the multiplier over constrained minima, its moves capped at 0.5: converged,
+    to q = 0.1 (the root of q³ + εq = 1e-3) and p = cq², in a few dozen
+    factorisations (measured 13; 33 with the mode tilted)."""
+    from solver.newton import soft_mode_solve
+
+    m = CurvedSoftValley()
+    y = np.array([0.0, 0.0, 1e-3])
+    controls = NewtonControls(tolerance=1e-10)
+    assert not newton_solve(m, y, controls, "superlu").converged
+    res = soft_mode_solve(m, y, np.array([1.0, 0.0]), m.eps, 0.5, controls, "superlu")
+    assert res.converged and res.iterations <= 40
+    q = res.x[0]
+    assert q == pytest.approx(0.1, abs=1e-8)
+    assert res.x[1] == pytest.approx(m.c * q * q, abs=1e-10) and res.x[2] == 1e-3
+    # the mode need not be exact: tilted by 0.2 rad off q it still finds the root
+    tilted = np.array([math.cos(0.2), math.sin(0.2)])
+    res = soft_mode_solve(m, y, tilted, m.eps, 0.5, controls, "superlu")
+    assert res.converged and res.x[0] == pytest.approx(0.1, abs=1e-8)
+
+
+def test_soft_mode_solve_refuses_a_curvature_that_is_not_positive():
+    from solver.newton import soft_mode_solve
+
+    m = CurvedSoftValley()
+    with pytest.raises(ValueError, match="positive curvature"):
+        soft_mode_solve(m, np.zeros(3), np.array([1.0, 0.0]), 0.0, 1.0)

@@ -701,6 +701,12 @@ def test_descent_corrector_finishes_where_newton_overshoots_a_soft_mode():
     # the root of q³ + ε q = 1e-3 is 0.1 to 1e-8: Newton's residual test (1e-8 of the
     # reaction scale) leaves |Δq| ~ 1e-9
     assert abs(q - 0.1) < 1e-6 and abs(res.x[1] - 1e-3) < 1e-9 and res.x[2] == 1e-3
+    # with the state's soft mode split off (solver.newton.soft_mode_solve), the same
+    # equilibrium in fewer factorisations than the descent's
+    split = _correct(m, y, PathControls(), "superlu", blocks,
+                     soft_mode=(np.array([1.0, 0.0]), m.eps), max_move=0.5)
+    assert split.converged and split.iterations < res.iterations
+    assert abs(split.x[0] - 0.1) < 1e-6 and abs(split.x[1] - 1e-3) < 1e-9
 
 
 class _Interrupted(Exception):
