@@ -1,0 +1,160 @@
+"""The whole paper's protocol on the 3D FE rod of cases/ci, end to end.
+
+``helixfem run`` on a copy of cases/ci (3 coils of the paper's section and pitch,
+hex27, 180 elements, 5 475 dofs): mesh, stretch to z/L = 0.82, unwinding from n0 = 3
+to −3 with the stability-aware path follower, the Kirchhoff models, post-processing.
+The run is checked against what issue 5 asks of the fig3 run, on this coarse rod:
+(+) → (+/−) → (−) with exactly one injection and one absorption, the perversion
+travelling monotonically from the turned clamp to the other, the plateau torque against
+the biphasic model, the snaps against the finite Kirchhoff rod of the same case, energy
+balance between snaps, every reported state stable.
+
+This is the suite's one long test (~2 000 Newton iterations on 5 475 dofs; see README,
+Verification): the snaps and the soft stretch past the absorption are what a shorter
+protocol would not have.
+
+Measured (2026-12-13, `helixfem run` on a copy of cases/ci: 181 states, 2 091 Newton
+iterations, 560 s next to two other jobs on 2 cores), FE against the rod model and the
+biphasic model:
+- injection by bifurcation at n = 1.3571 (rod 1.3370; biphasic boundary 2.194): M jumps
+  +0.0730 N·mm (rod +0.0712), 0.01713 N·mm released (rod 0.01546);
+- continuous absorption at n = 0.1234 (rod 0.1012; biphasic −2.191);
+- plateau mean −0.05210 N·mm (rod −0.05241, biphasic −0.05316: 2.0 %);
+- T(0) 0.1106 N (rod 0.1156, biphasic 0.1154: 4.2 %);
+- perversion from s/L = 0.594 to 0.339, never back; energy balance over the unwinding
+  4.7e-4 of the work.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from postprocess.summary import unwinding_rows
+from postprocess.tables import read_table
+
+CASE = Path(__file__).resolve().parents[1] / "cases" / "ci"
+
+
+@pytest.fixture(scope="module")
+def ci_run(tmp_path_factory):
+    """The finished run's directory, summary.json and history. HELIXFEM_CI_RUN names the
+    directory of an earlier `helixfem run` of cases/ci to check instead of running it
+    again (when working on these checks)."""
+    import json
+
+    reuse = os.environ.get("HELIXFEM_CI_RUN")
+    if reuse:
+        case_dir = Path(reuse)
+    else:
+        case_dir = tmp_path_factory.mktemp("ci") / "ci"
+        case_dir.mkdir()
+        shutil.copy(CASE / "case.toml", case_dir / "case.toml")
+        proc = subprocess.run([sys.executable, "-m", "helixfem", "run", str(case_dir)],
+                              capture_output=True, text=True, timeout=3600)
+        assert proc.returncode == 0, proc.stderr[-4000:]
+    summary = json.loads((case_dir / "results" / "summary.json").read_text())
+    history = read_table(case_dir / "results" / "history.csv")
+    return case_dir, summary, history
+
+
+def _unwinding(summary, history):
+    return unwinding_rows(history, summary["z"])
+
+
+def test_ci_goes_plus_mixed_minus_with_one_injection_and_one_absorption(ci_run):
+    _, summary, h = ci_run
+    rows = _unwinding(summary, h)
+    count = np.asarray(h["perversions"], dtype=float)[rows]
+    phases = ["+" if c == 0 and i < np.argmax(count > 0) else "mixed" if c > 0 else "-"
+              for i, c in enumerate(count)]
+    runs = [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]]
+    assert runs == ["+", "mixed", "-"]
+    assert count.max() == 1  # one perversion, never two
+    fe = summary["models"]["fe"]
+    assert fe["events"] == {"absorption": 1, "injection": 1}
+    assert h["n"][rows][0] == pytest.approx(3.0) and h["n"][rows][-1] == pytest.approx(-3.0)
+    # the handedness flips: α, the natural handedness's share of the rod, goes from 1 to
+    # 0.13 (measured): the clamped ends keep theirs over ~0.2 coil each
+    assert h["alpha"][rows][0] > 0.95 and h["alpha"][rows][-1] < 0.25
+
+
+def test_ci_reports_only_stable_states(ci_run):
+    _, _, h = ci_run
+    assert np.all(np.asarray(h["min_eigenvalue"], dtype=float) > 0)
+
+
+def test_ci_perversion_travels_monotonically_from_the_turned_clamp(ci_run):
+    """The top clamp turns: the perversion enters there (s/L near 1 is the top) and
+    moves down without a step back larger than one element (1/36 of L)."""
+    _, summary, _ = ci_run
+    travel = summary["models"]["fe"]["perversion_travel"]
+    assert travel["start"] > 0.5 and travel["end"] < travel["start"] - 0.15
+    assert travel["backtrack"] <= 1.0 / 36
+
+
+def test_ci_injection_snap_matches_the_rod_model(ci_run):
+    """The FE rod and the Kirchhoff rod of the same case inject at nearly the same
+    winding, by a snap of nearly the same size. The tolerances are ~3× the measured
+    differences (0.020 turn, 2.5 % of the jump, 11 % of the release), which come from
+    what the rod model leaves out (the section's deformation, the 3D clamp layers) and
+    from the coarse mesh; the biphasic boundary (n = 2.19) is ~0.8 turn away, so they
+    tell the finite rod's delayed injection apart from the infinite rod's."""
+    _, summary, _ = ci_run
+    fe, rod = summary["models"]["fe"]["injection"], summary["models"]["rod"]["injection"]
+    assert fe["kind"] in ("fold", "bifurcation")
+    assert fe["n"] == pytest.approx(rod["n"], abs=0.06)
+    assert fe["torque_jump"] == pytest.approx(rod["torque_jump"], rel=0.08)
+    assert fe["energy_released"] > 0
+    assert fe["energy_released"] == pytest.approx(rod["energy_released"], rel=0.3)
+    biphasic = summary["models"]["biphasic"]["injection"]["n"]
+    assert fe["n"] < biphasic - 0.5
+
+
+def test_ci_absorption_matches_the_rod_model(ci_run):
+    """The absorption at the bottom clamp: continuous or a small snap on both models
+    (M jumps < 5 % of the injection's jump), at windings 0.022 turn apart (asserted
+    0.07)."""
+    _, summary, _ = ci_run
+    fe, rod = summary["models"]["fe"], summary["models"]["rod"]
+    assert fe["absorption"]["n"] == pytest.approx(rod["absorption"]["n"], abs=0.07)
+    assert abs(fe["absorption"]["torque_jump"]) < 0.05 * fe["injection"]["torque_jump"]
+
+
+def test_ci_plateau_torque_and_tension_against_the_models(ci_run):
+    """The plateau torque within 5 % of the biphasic model's (issue 5's bound; measured
+    2.0 %) and within 2 % of the rod model's (measured 0.6 %). The tension at n = 0
+    within 8 % of both (measured 4.2 %: the 3-coil rod's clamp layers and the section's
+    deformation, which the Kirchhoff models do not have, stiffen the tension least)."""
+    _, summary, _ = ci_run
+    m = summary["models"]
+    fe = m["fe"]
+    assert fe["plateau_torque_mean"] == pytest.approx(m["biphasic"]["plateau_torque_mean"],
+                                                      rel=0.05)
+    assert fe["plateau_torque_mean"] == pytest.approx(m["rod"]["plateau_torque_mean"],
+                                                      rel=0.02)
+    for model in ("rod", "biphasic"):
+        assert fe["tension_at_n0"] == pytest.approx(m[model]["tension_at_n0"], rel=0.08)
+
+
+def test_ci_energy_balance_between_snaps(ci_run):
+    """dE = 2πM dn + T dz along every snap-free stretch of the unwinding, to 2e-3 of the
+    work (measured 4.7e-4: the trapezoidal rule over steps of ~0.05 turn)."""
+    _, summary, _ = ci_run
+    balance = summary["models"]["fe"]["energy_balance_unwinding"]
+    assert balance["stretches"] >= 2  # the injection snap splits the unwinding
+    assert balance["relative"] < 2e-3
+
+
+def test_ci_run_leaves_the_report_and_the_paraview_series(ci_run):
+    case_dir, _, h = ci_run
+    assert (case_dir / "report.html").stat().st_size > 0
+    for name in ("loads.png", "chirality.png", "energy.png", "unwinding.gif"):
+        assert (case_dir / "plots" / name).stat().st_size > 0
+    pvd = (case_dir / "results" / "solution.pvd").read_text()
+    assert pvd.count("<DataSet") >= 10
+    assert np.isfinite(np.asarray(h["torque_traction"], dtype=float)).all()
