@@ -1,16 +1,21 @@
 """Benchmark of the FE rod's whole protocol (stretch, then n0 → −n0) with the path
 follower: wall time, steps, Newton iterations, and where the time goes.
 
-    python benchmarks/fe_unwind.py [CASE_DIR] [--start CHECKPOINT] [--save FILE] [--steps]
-                                   [--linear-solver auto|superlu|pardiso] [--max-steps K]
-                                   [--threads K]
+    python benchmarks/fe_unwind.py [CASE_DIR] [--start CHECKPOINT | --frame RUN:STEP]
+                                   [--save FILE] [--steps] [--max-steps K] [--stop-n N]
+                                   [--linear-solver auto|superlu|pardiso] [--threads K]
+                                   [--no-soft-split]
 
 CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
 the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
-a snap alone). --steps prints a line per converged step. --linear-solver overrides the
-case's [solver] linear_solver (two runs side by side compare solvers); --max-steps stops
-after K converged steps; --threads overrides [solver] threads (the element kernels'
-threads; PARDISO's are MKL_NUM_THREADS's). Ctrl-C prints the figures so far. Nothing is
+a snap alone); --frame RUN:STEP starts from the state STEP of a finished run of the same
+case (its solution VTU and history row: any stretch of a run can be timed again).
+--steps prints a line per converged step. --linear-solver overrides the case's
+[solver] linear_solver (two runs side by side compare solvers); --max-steps stops after
+K converged steps, --stop-n after the first state with n below N; --threads overrides
+[solver] threads (the element kernels' threads; PARDISO's are MKL_NUM_THREADS's);
+--no-soft-split turns [solver] soft_mode_split off (side by side: the soft-mode
+corrector against the descent-first one). Ctrl-C prints the figures so far. Nothing is
 written; asserts nothing (the physics checks are in tests/).
 
 Buckets (wall seconds, inclusive of what they call): energy / gradient / tangent
@@ -23,6 +28,7 @@ factorisations).
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -93,6 +99,31 @@ def _report(wall, records, model):
               f"{100 * TIMES[name] / max(wall, 1e-9):5.0f}%")
 
 
+def _record_from_frame(case, run_dir: str, step: str):
+    """A start record from the state ``step`` of a finished run of ``case`` on the
+    unwinding segment: the displacement of its VTU frame (float64, the solver's own
+    state) and its history row. The next step is tried at 1e-3 (normalised)."""
+    import numpy as np
+
+    from postprocess.tables import read_table
+    from solver.output import read_pvd, read_vtu_point_arrays
+    from solver.path import StepRecord
+
+    run = Path(run_dir) / "results"
+    k = int(step)
+    history = read_table(run / "history.csv")
+    row = int(np.flatnonzero(history["step"] == k)[0])
+    frame = dict(read_pvd(run / "solution.pvd"))[float(k)]
+    x = read_vtu_point_arrays(run / frame, ["displacement"])["displacement"]
+    n, z = float(history["n"][row]), float(history["z"][row])
+    n_a, z_a = waypoints_from_case(case)[int(history["stage"][row])]  # the segment's start
+    controls = controls_from_case(case)
+    arc = math.hypot((n - n_a) / controls.n_scale, (z - z_a) / controls.z_scale)
+    return StepRecord(step=k, stage=int(history["stage"][row]), n=n, z=z,
+                      x=np.asarray(x, dtype=float).ravel(), energy=math.nan, loads=None,
+                      iterations=0, min_eigenvalue=math.nan, arc=arc, next_step=1e-3)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("case", nargs="?", default="cases/ci", type=Path)
@@ -104,6 +135,10 @@ def main() -> None:
                     help="override the case's [solver] linear_solver")
     ap.add_argument("--max-steps", type=int, default=0, help="stop after K steps")
     ap.add_argument("--threads", type=int, help="override the case's [solver] threads")
+    ap.add_argument("--frame", help="RUN_DIR:STEP, start from that state of a finished run")
+    ap.add_argument("--stop-n", type=float, help="stop after the first state with n < N")
+    ap.add_argument("--no-soft-split", action="store_true",
+                    help="[solver] soft_mode_split = false")
     args = ap.parse_args()
 
     from solver.run import load_or_build_mesh
@@ -123,13 +158,16 @@ def main() -> None:
                   threads=threads)
     _instrument(model)
     start = record_from_arrays(read_checkpoint(args.start)) if args.start else None
+    if args.frame:
+        start = _record_from_frame(case, *args.frame.rsplit(":", 1))
     records = []
     solver = linear.DirectSolver(args.linear_solver or case.solver.linear_solver)
     t0 = time.perf_counter()
 
     def on_step(r):
         records.append(r)
-        if args.max_steps and len(records) >= args.max_steps:
+        if ((args.max_steps and len(records) >= args.max_steps)
+                or (args.stop_n is not None and r.n < args.stop_n)):
             raise KeyboardInterrupt
         if args.save:
             write_checkpoint(args.save, record_to_arrays(r, 0, 0))
@@ -140,14 +178,16 @@ def main() -> None:
                   f"{time.perf_counter() - t0:7.1f}s", flush=True)
 
     try:
-        follow_path(model, waypoints_from_case(case), controls_from_case(case),
+        controls = controls_from_case(case, soft_mode_split=not args.no_soft_split)
+        follow_path(model, waypoints_from_case(case), controls,
                     on_step=on_step, start=start, linear_solver=solver,
                     stability=case.solver.stability, keep_states=False)
     except PathError as exc:
         print(f"stopped: {exc}")
     except KeyboardInterrupt:
-        print("interrupted" if not args.max_steps or len(records) < args.max_steps
-              else f"stopped after {len(records)} steps")
+        print(f"stopped after {len(records)} steps" if records and (
+            (args.max_steps and len(records) >= args.max_steps)
+            or (args.stop_n is not None and records[-1].n < args.stop_n)) else "interrupted")
     _report(time.perf_counter() - t0, records, model)
     print(f"linear solver {solver.method}: {solver.counts or 'no PARDISO'}; "
           f"element kernel threads {threads}")

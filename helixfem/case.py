@@ -248,6 +248,10 @@ class SolverSpec:
     section_rotations: bool = _key(
         True, "the FE solvers move each cross-section by its exact rigid rotation "
         "(solver.chart.section_rotation_move) instead of by the linearised step")
+    soft_mode_split: bool = _key(
+        True, "from a state with one soft mode, correct a step first with that mode's "
+        "amplitude split off as a scalar unknown (solver.newton.soft_mode_solve), then "
+        "by the energy descent, then Newton")
     threads: int = _key(
         0, "threads evaluating the FE element kernels (0: the cores this process may use; "
         "PARDISO's threads are MKL_NUM_THREADS's)",

@@ -118,6 +118,9 @@ class PathControls:
                                         (solver.newton.minimize_energy) gets this many
                                         iterations from the same predictor before the
                                         step is cut; 0: cut at once (see _correct).
+    soft_mode_split                     from a state with a soft mode, try the split
+                                        corrector (solver.newton.soft_mode_solve)
+                                        before the descent (see _correct).
     newton                              nonlinear solver settings.
     """
 
@@ -138,6 +141,7 @@ class PathControls:
     release_tolerance: float = 1e-9
     segment_max_steps: tuple = ()
     descent_corrector: int = 30
+    soft_mode_split: bool = True
     newton: NewtonControls = field(
         default_factory=lambda: NewtonControls(stall_iterations=STALL_ITERATIONS))
 
@@ -184,6 +188,7 @@ def controls_from_case(case, **overrides) -> PathControls:
         z_scale=g.length,
         length_scale=max(g.radius, g.thickness),
         predictor=getattr(s, "predictor", "linear"),
+        soft_mode_split=getattr(s, "soft_mode_split", True),
         segment_max_steps=caps,
         newton=NewtonControls(tolerance=s.tolerance, max_iterations=s.max_iterations,
                               stall_iterations=STALL_ITERATIONS,
@@ -554,8 +559,9 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         n_new, z_new = segments.point(stage, arc_new)
         y = _predict(model, state, stage, arc_new, n_new, z_new, segments, controls, blocks)
         soft = _soft(state.lin)
+        split = soft and controls.soft_mode_split
         res = _correct(model, y, controls, linear_solver, blocks, soft,
-                       _soft_mode(state.lin) if soft else None, length_scale)
+                       _soft_mode(state.lin) if split else None, length_scale)
         newton_iterations += res.iterations
         failure, lin_new = "newton", None
         if res.converged and _jumped(state, res, blocks, controls):
@@ -634,10 +640,12 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     Why the split first: past the ci rod's absorption the path passes an almost-fold
     (λ_min 3e-10 N/mm), where the state moves millimetres along the soft mode per 1e-3
     turn and the descent and Newton both failed on most steps. Measured on the ci rod
-    from the state after its injection (n = 1.32) to n = −0.3, side by side:
-    87 steps, 750 iterations, 245 s without the split; 56 steps, 492 iterations, 152 s
-    with it (the stretch around the almost-fold alone: 733 → 57 iterations). On the
-    plateau the split converges in the descent's ~8–10 iterations.
+    from the state after its injection (n = 1.32) to n = −0.3, side by side: 87 steps,
+    750 iterations, 245 s without the split; 50 steps, 599 iterations, 107 s with it;
+    around the almost-fold alone (n = −0.0325 … −0.05, benchmarks/fe_unwind.py
+    --frame): 987 → 75 factorisations, 339 → 28 s. On the plateau the split converges
+    in the descent's ~8–10 iterations (fig3 on the default mesh: 8.2 a step against
+    9.2 before).
 
     Why: on the plateau of the mixed state the perversion's translation is a mode of
     λ ~ 1e-8 N/mm (measured on the ci rod at n ≈ 0), and a predictor's error along it

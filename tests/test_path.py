@@ -637,6 +637,8 @@ def test_controls_and_waypoints_from_case():
     assert c.newton.tolerance == case.solver.tolerance and c.predictor == "quadratic"
     assert controls_from_case(
         case_from_dict({"solver": {"predictor": "linear"}})).predictor == "linear"
+    assert c.soft_mode_split and not controls_from_case(
+        case_from_dict({"solver": {"soft_mode_split": False}})).soft_mode_split
     # the stretch (constant n) may have its own cap; 0 means max_step
     assert c.segment_max_steps == (0.02, 0.02)
     capped = controls_from_case(case_from_dict({"protocol": {"stretch_max_step": 0.05}}))
