@@ -14,7 +14,7 @@ Four solvers share one convergence test and one block split of the tangent:
   constrained minima at amplitudes of that mode, the amplitude moved until the
   constraint's multiplier vanishes (the path follower's corrector on soft stretches).
 
-Convergence (both): ‖g_f‖ ≤ tol · max(‖g_c‖, force_floor), i.e. relative to the reaction
+Convergence (all): ‖g_f‖ ≤ tol · max(‖g_c‖, force_floor), i.e. relative to the reaction
 scale at the clamps, in the units of the gradient (N for the FE rod). An absolute
 tolerance fails on the nearly incompressible rod, whose residual stagnates near 2.5e-8 N
 (pitfalls.md). When the residual has reached its round-off floor — it stopped falling
@@ -632,7 +632,6 @@ def constrained_minimum(
     return ConstrainedResult(x, False, controls.max_iterations, e, g, mu)
 
 
-
 #: rounds (constrained minima) of soft_mode_solve before it gives up
 SOFT_MODE_ROUNDS = 30
 
@@ -670,10 +669,11 @@ def soft_mode_solve(
     absorption, λ_min down to 3e-10 N/mm) the equilibrium moves along the soft mode by
     millimetres per 1e-3 turn. Newton's step along that mode is the residual over λ,
     far outside the region where the energy is quadratic in it, and both Newton and the
-    Levenberg–Marquardt descent failed on most steps there: 30 steps, 733 iterations.
-    Split off, the soft amplitude is a scalar root, found in 2–5 rounds of 1–7
-    iterations each: 11 steps, 57 iterations over the same stretch (measured
-    2026-12-13, see solver.path._correct).
+    Levenberg–Marquardt descent failed on most steps there (n = −0.0325 … −0.05: 31
+    steps and 987 factorisations, with 10 cuts). Split off, the soft amplitude is a
+    scalar root, found in 2–5 rounds of 1–7 iterations each: 6 steps and 75
+    factorisations over the same stretch (measured 2026-12-13 with
+    benchmarks/fe_unwind.py --frame, see solver.path._correct).
 
     Returns a NewtonResult: converged when ‖g_f‖ ≤ tolerance·max(‖g_c‖, floor);
     ``iterations`` counts the bordered factorisations of all rounds.
