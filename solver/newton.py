@@ -632,8 +632,13 @@ def constrained_minimum(
     return ConstrainedResult(x, False, controls.max_iterations, e, g, mu)
 
 
-#: rounds (constrained minima) of soft_mode_solve before it gives up
+#: soft_mode_solve gives up after this many rounds (constrained minima), or once its
+#: factorisations reach SOFT_MODE_BUDGET × controls.max_iterations: a failing split
+#: must not cost much more than the descent and Newton that follow it (measured: ≤ 6
+#: rounds and ≤ 37 factorisations on the ci rod's soft stretch, 13 rounds on the
+#: quartic valley of tests/test_newton.py)
 SOFT_MODE_ROUNDS = 30
+SOFT_MODE_BUDGET = 3
 
 
 def soft_mode_solve(
@@ -659,11 +664,13 @@ def soft_mode_solve(
     positive is replaced by the last positive one, so every move goes down F), bisected
     back into the last bracket of a sign change of μ, and no longer than ``max_move``
     (mm) on any dof. A constrained minimum that fails is retried from the last one with
-    half the move (three times). Why the exact F″ only there: a secant across a capped
-    move spans a strongly curved F′ (the quartic valley of tests/test_newton.py crept
-    towards its root by ~1e-3 a round), while on the FE rod the secants converge in 2–5
-    rounds and the exact F″ costs a factorisation a round (ci rod past its
-    absorption, 10 steps: 82 iterations with it every round, 59 without).
+    half the move (three times). It gives up after SOFT_MODE_ROUNDS rounds or
+    SOFT_MODE_BUDGET·max_iterations factorisations. Why the exact F″ only after a move
+    that was not a Newton step: a secant across a capped move spans a strongly curved
+    F′ (the quartic valley of tests/test_newton.py crept towards its root by ~1e-3 a
+    round), while on the FE rod the secants converge in 2–5 rounds and the exact F″
+    costs a factorisation a round (ci rod past its absorption, 10 steps: 82 iterations
+    with it every round, 59 without).
 
     Why: near an almost-fold of the clamped rod (the 3-coil ci rod just past its
     absorption, λ_min down to 3e-10 N/mm) the equilibrium moves along the soft mode by
@@ -697,6 +704,8 @@ def soft_mode_solve(
         cm = constrained_minimum(model, start, x0, phi, a, controls, linear_solver, blocks,
                                  curvature=guessed)
         iterations += cm.iterations
+        if iterations >= SOFT_MODE_BUDGET * controls.max_iterations and not cm.converged:
+            break
         if not cm.converged:
             if last is None or failures == 3:
                 break
@@ -730,6 +739,8 @@ def soft_mode_solve(
         start = cm.x.copy()
         start[f] += (target - a) * phi
         a = target
+        if iterations >= SOFT_MODE_BUDGET * controls.max_iterations:
+            break
     if last is None:
         return NewtonResult(x0, False, iterations, "max_iterations")
     return NewtonResult(last.x, False, iterations, "max_iterations",

@@ -343,3 +343,32 @@ def test_soft_mode_solve_refuses_a_curvature_that_is_not_positive():
     m = CurvedSoftValley()
     with pytest.raises(ValueError, match="positive curvature"):
         soft_mode_solve(m, np.zeros(3), np.array([1.0, 0.0]), 0.0, 1.0)
+
+
+def test_soft_mode_solve_gives_up_within_its_budget():
+    """An equilibrium 1e7 away along the soft mode (E = ½εq² − qw + ½Kp², ε = 1e-10),
+    moves capped at 0.5: the split cannot reach it and must stop after
+    SOFT_MODE_BUDGET·max_iterations factorisations (plus the round under way), so that
+    the descent and Newton behind it in the path's corrector still get their turn."""
+    from solver.newton import SOFT_MODE_BUDGET, soft_mode_solve
+
+    class FarRoot(CurvedSoftValley):
+        def energy(self, x):
+            q, p, w = x
+            return float(0.5 * self.eps * q * q - q * w + 0.5 * self.k * p * p)
+
+        def gradient(self, x):
+            q, p, w = x
+            return np.array([self.eps * q - w, self.k * p, -q])
+
+        def hessian(self, x):
+            return sp.csr_matrix(np.array([[self.eps, 0.0, -1.0], [0.0, self.k, 0.0],
+                                           [-1.0, 0.0, 0.0]]))
+
+    m = FarRoot()
+    controls = NewtonControls(tolerance=1e-10, max_iterations=5)
+    res = soft_mode_solve(m, np.array([0.0, 0.0, 1e-3]), np.array([1.0, 0.0]), m.eps, 0.5,
+                          controls, "superlu")
+    assert not res.converged
+    assert SOFT_MODE_BUDGET * 5 <= res.iterations <= SOFT_MODE_BUDGET * 5 + 5
+    assert res.x[0] > 1.0  # it went the right way, 0.5 a round
