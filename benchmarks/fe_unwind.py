@@ -100,9 +100,10 @@ def _report(wall, records, model):
 
 
 def _record_from_frame(case, run_dir: str, step: str):
-    """A start record from the state ``step`` of a finished run of ``case`` on the
-    unwinding segment: the displacement of its VTU frame (float64, the solver's own
-    state) and its history row. The next step is tried at 1e-3 (normalised)."""
+    """A start record from the state ``step`` of a finished run of ``case``: the
+    displacement of its VTU frame (float64, the solver's own state), and the stage and
+    arc of its history row. The record has no state before it, so the first step uses
+    the linear predictor; the next step is tried at 1e-3 (normalised)."""
     import numpy as np
 
     from postprocess.tables import read_table

@@ -70,10 +70,10 @@ def test_ci_goes_plus_mixed_minus_with_one_injection_and_one_absorption(ci_run):
     _, summary, h = ci_run
     rows = _unwinding(summary, h)
     count = np.asarray(h["perversions"], dtype=float)[rows]
-    phases = ["+" if c == 0 and i < np.argmax(count > 0) else "mixed" if c > 0 else "-"
-              for i, c in enumerate(count)]
-    runs = [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]]
-    assert runs == ["+", "mixed", "-"]
+    # one run of mixed states with none before or after it: (+) → (+/−) → (−)
+    mixed = count > 0
+    assert not mixed[0] and not mixed[-1]
+    assert np.count_nonzero(np.diff(mixed.astype(int))) == 2
     assert count.max() == 1  # one perversion, never two
     fe = summary["models"]["fe"]
     assert fe["events"] == {"absorption": 1, "injection": 1}
