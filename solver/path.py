@@ -412,7 +412,9 @@ def follow_path(
     length_scale = controls.length_scale
     if length_scale <= 0:
         length_scale = float(np.max(np.abs(x_nat))) if x_nat.size else 0.0
-    amplitude = controls.snap_amplitude * (length_scale if length_scale > 0 else 1.0)
+    if length_scale <= 0:
+        length_scale = 1.0
+    amplitude = controls.snap_amplitude * length_scale
     result = PathResult([], [], None, False)
 
     def deliver(record: StepRecord) -> None:
@@ -466,8 +468,7 @@ def follow_path(
             state.x_previous, state.arc_previous = None, math.nan  # new direction
             continue
         state = _advance(model, state, segments, controls, blocks, linear_solver, stability,
-                         amplitude, lin_at, deliver, result, descent_store,
-                         length_scale if length_scale > 0 else 1.0)
+                         amplitude, lin_at, deliver, result, descent_store, length_scale)
     result.completed = True
     return result
 
