@@ -140,6 +140,9 @@ def main() -> None:
     ap.add_argument("--stop-n", type=float, help="stop after the first state with n < N")
     ap.add_argument("--no-soft-split", action="store_true",
                     help="[solver] soft_mode_split = false")
+    ap.add_argument("--fast-iterations", type=int,
+                    help="override PathControls.fast_iterations (a step that converged in "
+                    "at most this many iterations makes the next one bigger)")
     args = ap.parse_args()
 
     from solver.run import load_or_build_mesh
@@ -179,7 +182,10 @@ def main() -> None:
                   f"{time.perf_counter() - t0:7.1f}s", flush=True)
 
     try:
-        controls = controls_from_case(case, soft_mode_split=not args.no_soft_split)
+        overrides = {"soft_mode_split": not args.no_soft_split}
+        if args.fast_iterations is not None:
+            overrides["fast_iterations"] = args.fast_iterations
+        controls = controls_from_case(case, **overrides)
         follow_path(model, waypoints_from_case(case), controls,
                     on_step=on_step, start=start, linear_solver=solver,
                     stability=case.solver.stability, keep_states=False)

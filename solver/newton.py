@@ -717,8 +717,16 @@ def soft_mode_solve(
         last, mu = cm, cm.multiplier
         scale = _scale(cm.gradient, blocks, controls)
         r = float(np.linalg.norm(cm.gradient[f]))
-        if r <= controls.tolerance * scale:
-            return NewtonResult(cm.x, True, iterations, "converged", [r], scale, cm.energy,
+        # converged as newton_solve and minimize_energy judge it: below the tolerance,
+        # or below the forces' round-off level (the constrained minimum's own test).
+        # Without the second, on the 78 k-dof fig3 rod past its absorption the split
+        # reached μ ~ 1e-12 and ‖g_f‖ = 3e-9 N in 5 rounds, under a round-off level
+        # of > 3e-7 N, and then spent its budget moving a by nothing (4 steps there:
+        # ~110 factorisations each, the split's 52–61 of them wasted).
+        if r <= controls.tolerance * scale or r <= residual_resolution(model, cm.x, blocks,
+                                                                         controls):
+            reason = "converged" if r <= controls.tolerance * scale else "roundoff"
+            return NewtonResult(cm.x, True, iterations, reason, [r], scale, cm.energy,
                                 cm.gradient)
         if cm.curvature > 0 and math.isfinite(cm.curvature):
             k = cm.curvature

@@ -337,6 +337,23 @@ def test_soft_mode_solve_converges_where_newton_does_not():
     assert res.converged and res.x[0] == pytest.approx(0.1, abs=1e-8)
 
 
+def test_soft_mode_solve_converges_at_the_round_off_level_as_newton_does():
+    """With a tolerance no residual can meet (1e-30 of the reactions), newton_solve and
+    minimize_energy stop at the forces' round-off level ('roundoff'); the split must
+    accept the same, not spend its budget on moves of nothing (what it did on the
+    78 k-dof fig3 rod, whose round-off level, ~3e-7 N, is above the tolerance)."""
+    from solver.newton import residual_resolution, soft_mode_solve
+
+    m = CurvedSoftValley()
+    y = np.array([0.0, 0.0, 1e-3])
+    controls = NewtonControls(tolerance=1e-30)
+    res = soft_mode_solve(m, y, np.array([1.0, 0.0]), m.eps, 0.5, controls, "superlu")
+    assert res.converged and res.reason == "roundoff" and res.iterations <= 40
+    assert res.x[0] == pytest.approx(0.1, abs=1e-8)
+    blocks = FreeBlocks(m.n_dofs, m.clamped)
+    assert res.residuals[-1] <= residual_resolution(m, res.x, blocks, controls)
+
+
 def test_soft_mode_solve_refuses_a_curvature_that_is_not_positive():
     from solver.newton import soft_mode_solve
 
