@@ -4,7 +4,7 @@ follower: wall time, steps, Newton iterations, and where the time goes.
     python benchmarks/fe_unwind.py [CASE_DIR] [--start CHECKPOINT | --frame RUN:STEP]
                                    [--save FILE] [--steps] [--max-steps K] [--stop-n N]
                                    [--linear-solver auto|superlu|pardiso] [--threads K]
-                                   [--no-soft-split]
+                                   [--no-soft-split] [--fast-iterations K]
 
 CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
 the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
@@ -15,8 +15,11 @@ case (its solution VTU and history row: any stretch of a run can be timed again)
 K converged steps, --stop-n after the first state with n below N; --threads overrides
 [solver] threads (the element kernels' threads; PARDISO's are MKL_NUM_THREADS's);
 --no-soft-split turns [solver] soft_mode_split off (side by side: the soft-mode
-corrector against the descent-first one). Ctrl-C prints the figures so far. Nothing is
-written; asserts nothing (the physics checks are in tests/).
+corrector against the descent-first one); --fast-iterations overrides the step
+control's growth threshold (measured on the ci rod's (−) branch, 47 steps from its state
+at n = −1.08: 6 → 355 iterations, 2 cuts; 10 → 343 iterations, 13 cuts: longer steps
+fail more often, the steps are held by Newton's reach, not the threshold). Ctrl-C
+prints the figures so far. Nothing is written; asserts nothing (the physics checks are in tests/).
 
 Buckets (wall seconds, inclusive of what they call): energy / gradient / tangent
 assembly (FERod evaluations at levels 0/1/2, cache hits excluded), factorisations,
