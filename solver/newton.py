@@ -548,6 +548,7 @@ def constrained_minimum(
     linear_solver: str = "auto",
     blocks: FreeBlocks | None = None,
     curvature: bool = False,
+    stall: bool = False,
 ) -> ConstrainedResult:
     """Newton on the Lagrangian E + μ·c with c = direction·(x_f − reference_f) −
     offset·|direction|², over the free dofs, from x0 (bordered tangent
@@ -557,7 +558,10 @@ def constrained_minimum(
     retract, which would leave the plane at second order). Used to follow a soft
     critical mode far from a saddle, where a straight move along the mode meets the stiff
     modes at second order (see solver.stability.snap_to_stable). ``curvature``: also
-    return d²E/d(offset)² at the minimum found (one more factorisation, counted)."""
+    return d²E/d(offset)² at the minimum found (one more factorisation, counted).
+    ``stall``: give up as newton_solve does ('diverging': controls.stall_iterations
+    iterations on the plane without halving the residual, far from the tolerance).
+    ``iterations`` counts the bordered factorisations."""
     blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
     f = blocks.free
     d = np.asarray(direction, dtype=float)
@@ -587,7 +591,9 @@ def constrained_minimum(
         unit[-1] = dd
         return -dd * float(np.asarray(factor.solve(unit), dtype=float)[-1])
 
-    for iterations in range(controls.max_iterations + 1):
+    residuals: list[float] = []
+    iterations = 0  # factorisations of the bordered tangent
+    while True:
         c = float(d @ (x[f] - reference[f])) - offset * dd
         r = g[f] + mu * d
         rn = float(np.linalg.norm(r))
@@ -599,8 +605,14 @@ def constrained_minimum(
                 return ConstrainedResult(x, True, iterations, e, g, mu)
             return ConstrainedResult(x, True, iterations + 1, e, g, mu,
                                      second_derivative(h_ff))
-        if iterations == controls.max_iterations:
+        residuals.append(rn)
+        # with ``stall``, newton_solve's test: on the fig3 rod's soft stretch the split's
+        # first constrained minimum from a step's predictor too far off used all 20
+        # iterations before the step was cut
+        if iterations == controls.max_iterations or (
+                stall and small_c and _diverging(residuals, scale, controls)):
             break
+        iterations += 1
         factor = _try_factorize(bordered_at(h_ff), linear_solver)
         if factor is None:
             break
@@ -629,16 +641,18 @@ def constrained_minimum(
         if not accepted or not np.all(np.isfinite(gy)):
             break
         x, e, g, mu = y, ey, gy, mu + alpha * dmu
-    return ConstrainedResult(x, False, controls.max_iterations, e, g, mu)
+    return ConstrainedResult(x, False, iterations, e, g, mu)
 
 
 #: soft_mode_solve gives up after this many rounds (constrained minima), or once its
 #: factorisations reach SOFT_MODE_BUDGET × controls.max_iterations: a failing split
-#: must not cost much more than the descent and Newton that follow it (measured: ≤ 6
-#: rounds and ≤ 37 factorisations on the ci rod's soft stretch, 13 rounds on the
-#: quartic valley of tests/test_newton.py)
+#: must not cost much more than the descent and Newton that follow it. Measured since
+#: the round-off test below: the splits that converged took 3–16 factorisations on the
+#: ci rod's soft stretch and 6–14 on the default-mesh fig3 rod's; the ones that failed
+#: took 64 and 77 under a budget of 3 (ci), and the descent and Newton after them
+#: failed too. 13 rounds on the quartic valley of tests/test_newton.py.
 SOFT_MODE_ROUNDS = 30
-SOFT_MODE_BUDGET = 3
+SOFT_MODE_BUDGET = 2
 
 
 def soft_mode_solve(
@@ -702,7 +716,7 @@ def soft_mode_solve(
     guessed = False  # was the last move capped or bisected (not a Newton step on F′)?
     for _ in range(SOFT_MODE_ROUNDS):
         cm = constrained_minimum(model, start, x0, phi, a, controls, linear_solver, blocks,
-                                 curvature=guessed)
+                                 curvature=guessed, stall=True)
         iterations += cm.iterations
         if iterations >= SOFT_MODE_BUDGET * controls.max_iterations and not cm.converged:
             break

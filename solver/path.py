@@ -562,7 +562,8 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         soft = _soft(state.lin)
         split = soft and controls.soft_mode_split
         res = _correct(model, y, controls, linear_solver, blocks, soft,
-                       _soft_mode(state.lin) if split else None, length_scale)
+                       _soft_mode(state.lin) if split else None, length_scale,
+                       fallback=cuts > 0)
         newton_iterations += res.iterations
         failure, lin_new = "newton", None
         if res.converged and _jumped(state, res, blocks, controls):
@@ -631,12 +632,17 @@ def _soft_mode(lin: Linearisation) -> tuple[np.ndarray, float] | None:
 
 def _correct(model, y, controls: PathControls, linear_solver, blocks,
              soft: bool = True, soft_mode: tuple[np.ndarray, float] | None = None,
-             max_move: float = 1.0) -> NewtonResult:
+             max_move: float = 1.0, fallback: bool = True) -> NewtonResult:
     """The equilibrium nearest the predictor y: Newton; from a state with a ``soft``
     mode (_soft) the Levenberg–Marquardt descent of the energy first, with
     ``controls.descent_corrector`` iterations, and Newton from the same y only if it
     fails. Before both, when ``soft_mode`` = (mode, λ) of that state is given, the
-    soft mode split off (solver.newton.soft_mode_solve, moves ≤ ``max_move`` mm).
+    soft mode split off (solver.newton.soft_mode_solve, moves ≤ ``max_move`` mm); if
+    it fails and not ``fallback``, the step fails at once (the follower passes
+    fallback=False on a step's first try: after the split failed there, the descent
+    and Newton failed too, 10 times out of 10 on the ci and default-mesh fig3 rods'
+    soft stretches, at 50 factorisations each, while the cut step converged by the
+    split every time).
 
     Why the split first: past the ci rod's absorption the path passes an almost-fold
     (λ_min 3e-10 N/mm), where the state moves millimetres along the soft mode per 1e-3
@@ -673,7 +679,7 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     if soft and soft_mode is not None:
         split = soft_mode_solve(model, y, soft_mode[0], soft_mode[1], max_move,
                                 controls.newton, linear_solver, blocks)
-        if split.converged:
+        if split.converged or not fallback:
             return split
         spent = split.iterations
     if soft and controls.descent_corrector > 0:

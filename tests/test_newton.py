@@ -314,6 +314,41 @@ def test_constrained_minimum_curvature_is_the_second_derivative_of_the_family():
     assert math.isnan(plain.curvature) and plain.iterations == res.iterations - 1
 
 
+def test_constrained_minimum_gives_up_on_a_stall_when_asked():
+    """E = ½εq² − qw + √(s² + p²) on the plane q = 0, from p = 1 (s = 0.3): Newton's
+    steps in p overshoot (the curvature falls like 1/p³), the line search halves them
+    and the residual falls by less than half for a few iterations before it converges
+    (9 factorisations). With ``stall`` it stops after stall_iterations = 3 such
+    iterations, as newton_solve does; without, it converges."""
+    from solver.newton import constrained_minimum
+
+    class Kink(CurvedSoftValley):
+        s = 0.3
+
+        def energy(self, x):
+            q, p, w = x
+            return float(0.5 * self.eps * q * q - q * w + math.hypot(self.s, p))
+
+        def gradient(self, x):
+            q, p, w = x
+            return np.array([self.eps * q - w, p / math.hypot(self.s, p), -q])
+
+        def hessian(self, x):
+            p = x[1]
+            return sp.csr_matrix(np.array([[self.eps, 0.0, -1.0],
+                                           [0.0, self.s**2 / math.hypot(self.s, p) ** 3, 0.0],
+                                           [-1.0, 0.0, 0.0]]))
+
+    m, x0 = Kink(), np.array([0.0, 1.0, 1e-3])
+    controls = NewtonControls(tolerance=1e-10, stall_iterations=3)
+    args = (m, x0, np.zeros(3), np.array([1.0, 0.0]), 0.0, controls, "superlu")
+    patient = constrained_minimum(*args)
+    assert patient.converged and patient.x[1] == pytest.approx(0.0, abs=1e-8)
+    assert patient.iterations > controls.stall_iterations + 1
+    stalled = constrained_minimum(*args, stall=True)
+    assert not stalled.converged and stalled.iterations <= controls.stall_iterations + 1
+
+
 def test_soft_mode_solve_converges_where_newton_does_not():
     """From the clamp moved (q = p = 0, w = 1e-3), Newton's first step along q is
     r/ε = 1e7 and its line search cannot shorten it enough; the split solver takes the

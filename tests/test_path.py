@@ -709,6 +709,14 @@ def test_descent_corrector_finishes_where_newton_overshoots_a_soft_mode():
                      soft_mode=(np.array([1.0, 0.0]), m.eps), max_move=0.5)
     assert split.converged and split.iterations < res.iterations
     assert abs(split.x[0] - 0.1) < 1e-6 and abs(split.x[1] - 1e-3) < 1e-9
+    # a split that cannot get there (moves capped at 1e-4, 0.1 away): with fallback the
+    # descent behind it still converges; without (a step's first try) the step fails
+    # after the split's own factorisations, and the follower cuts it
+    far = dict(soft_mode=(np.array([1.0, 0.0]), m.eps), max_move=1e-4)
+    rescued = _correct(m, y, PathControls(), "superlu", blocks, **far)
+    assert rescued.converged and abs(rescued.x[0] - 0.1) < 1e-6
+    alone = _correct(m, y, PathControls(), "superlu", blocks, fallback=False, **far)
+    assert not alone.converged and alone.iterations < rescued.iterations
 
 
 class _Interrupted(Exception):
