@@ -552,6 +552,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
     h_try = min(state.h, controls.max_step_on(stage))
     cuts = 0
     newton_iterations = 0
+    locate = controls.locate_tolerance * (1 + 1e-9)  # a failure this short snaps
     while True:
         remaining = seg_len - arc
         landing = h_try >= remaining or remaining - h_try < controls.min_step
@@ -563,7 +564,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         split = soft and controls.soft_mode_split
         res = _correct(model, y, controls, linear_solver, blocks, soft,
                        _soft_mode(state.lin) if split else None, length_scale,
-                       fallback=cuts > 0)
+                       fallback=cuts > 0 or step_len <= locate)
         newton_iterations += res.iterations
         failure, lin_new = "newton", None
         if res.converged and _jumped(state, res, blocks, controls):
@@ -582,7 +583,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                 deliver(_record(model, new, res.iterations, step_len, cuts, "", None))
                 return new
             failure = "unstable"
-        if stability and step_len <= controls.locate_tolerance * (1 + 1e-9):
+        if stability and step_len <= locate:
             snapped = _snap(model, state, res, lin_new, failure, n_new, z_new, arc, arc_new,
                             stage, segments, controls, blocks, linear_solver, amplitude,
                             store)
@@ -639,10 +640,10 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     fails. Before both, when ``soft_mode`` = (mode, λ) of that state is given, the
     soft mode split off (solver.newton.soft_mode_solve, moves ≤ ``max_move`` mm); if
     it fails and not ``fallback``, the step fails at once (the follower passes
-    fallback=False on a step's first try: after the split failed there, the descent
-    and Newton failed too, 10 times out of 10 on the ci and default-mesh fig3 rods'
-    soft stretches, at 50 factorisations each, while the cut step converged by the
-    split every time).
+    fallback=False on a step's first try, unless its failure would be a snap, not a
+    cut: after the split failed there, the descent and Newton failed too, 10 times out
+    of 10 on the ci and default-mesh fig3 rods' soft stretches, at 50 factorisations
+    each, while the cut step converged by the split every time).
 
     Why the split first: past the ci rod's absorption the path passes an almost-fold
     (λ_min 3e-10 N/mm), where the state moves millimetres along the soft mode per 1e-3

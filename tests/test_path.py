@@ -719,6 +719,29 @@ def test_descent_corrector_finishes_where_newton_overshoots_a_soft_mode():
     assert not alone.converged and alone.iterations < rescued.iterations
 
 
+def test_a_first_try_at_the_locate_tolerance_keeps_the_fallbacks(monkeypatch):
+    """On a step's first try a failed split fails the step at once, but only where the
+    failure leads to a cut. A first try already at the locate tolerance (a run resumed
+    in a soft stretch, whose next step is that short) would snap instead: there the
+    descent must still get its turn. SoftQuartic with ε = 1e-3 from its natural state
+    (λ1 = 1e-3 against λ2 ≈ 1: soft), the clamp moved by 1e-6, which moves q by ~1e-3
+    (εq ≈ w), and the split's moves capped at 1e-5 (30 rounds cannot get there): the
+    step is taken by the descent, and no snap is tried."""
+    import solver.path as path
+
+    def no_snap(*args, **kwargs):
+        raise AssertionError("the step snapped")
+
+    monkeypatch.setattr(path, "snap_to_stable", no_snap)
+    m = SoftQuartic(eps=1e-3)
+    controls = PathControls(initial_step=1e-6, min_step=1e-6, max_step=1e-6,
+                            locate_tolerance=1e-6, length_scale=1e-5, predictor="none")
+    result, delivered = _run(m, [(0.0, 0.0), (1e-6, 0.0)], controls)
+    assert result.completed and len(delivered) == 2 and not delivered[-1].event
+    q = delivered[-1].x[0]
+    assert abs(q**3 + m.eps * q - 1e-6) < 1e-12 and q > 9e-4
+
+
 class _Interrupted(Exception):
     pass
 
