@@ -553,13 +553,15 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
     cuts = 0
     newton_iterations = 0
     locate = controls.locate_tolerance * (1 + 1e-9)  # a failure this short snaps
+    predicting = controls
     while True:
         remaining = seg_len - arc
         landing = h_try >= remaining or remaining - h_try < controls.min_step
         arc_new = seg_len if landing else arc + h_try
         step_len = remaining if landing else h_try
         n_new, z_new = segments.point(stage, arc_new)
-        y = _predict(model, state, stage, arc_new, n_new, z_new, segments, controls, blocks)
+        y = _predict(model, state, stage, arc_new, n_new, z_new, segments, predicting,
+                     blocks)
         soft = _soft(state.lin)
         split = soft and controls.soft_mode_split
         res = _correct(model, y, controls, linear_solver, blocks, soft,
@@ -583,6 +585,18 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                 deliver(_record(model, new, res.iterations, step_len, cuts, "", None))
                 return new
             failure = "unstable"
+        if (failure == "newton" and soft and step_len <= locate
+                and predicting.predictor == "quadratic" and state.x_previous is not None):
+            # before a snap from a soft state, the same step once more from the linear
+            # predictor: the quadratic one extrapolates the last step's motion along the
+            # soft mode, which there can be millimetres per 1e-4 turn and erratic. On
+            # the default-mesh fig3 rod past its absorption (state 536, n = −4.7855,
+            # λ1 = 1.1e-9 N/mm) every corrector failed from the quadratic predictor at
+            # 7.8e-5 (normalised), and the snap that followed took 335 descent
+            # iterations (~8 min) to 'release' 1.2e-6 N·mm; from the linear one the split
+            # converged at 5e-4 in 10 factorisations.
+            predicting = replace(controls, predictor="linear")
+            continue
         if stability and step_len <= locate:
             snapped = _snap(model, state, res, lin_new, failure, n_new, z_new, arc, arc_new,
                             stage, segments, controls, blocks, linear_solver, amplitude,

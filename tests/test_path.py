@@ -742,6 +742,42 @@ def test_a_first_try_at_the_locate_tolerance_keeps_the_fallbacks(monkeypatch):
     assert abs(q**3 + m.eps * q - 1e-6) < 1e-12 and q > 9e-4
 
 
+def test_a_soft_step_retries_from_the_linear_predictor_before_it_snaps(monkeypatch):
+    """From a soft state, a step at the locate tolerance whose correctors all failed
+    from the quadratic predictor is tried once more from the linear one before any
+    snap (on the fig3 rod past its absorption the quadratic predictor's extrapolation
+    along the soft mode failed every corrector where the linear one converged). The
+    first quadratic try of SoftQuartic's path is made to fail: the step must then be
+    predicted linearly, converge, and no snap be tried."""
+    import solver.path as path
+
+    def no_snap(*args, **kwargs):
+        raise AssertionError("the step snapped")
+
+    used, correct = [], path._correct
+    predict = path._predict
+
+    def recording_predict(model, state, stage, arc_new, n, z, segments, controls, blocks):
+        used.append(controls.predictor if state.x_previous is not None else "first")
+        return predict(model, state, stage, arc_new, n, z, segments, controls, blocks)
+
+    def failing_first_quadratic(*args, **kwargs):
+        res = correct(*args, **kwargs)
+        return replace(res, converged=False) if used.count("quadratic") == 1 and (
+            used[-1] == "quadratic") else res
+
+    monkeypatch.setattr(path, "snap_to_stable", no_snap)
+    monkeypatch.setattr(path, "_predict", recording_predict)
+    monkeypatch.setattr(path, "_correct", failing_first_quadratic)
+    m = SoftQuartic(eps=1e-3)
+    controls = PathControls(initial_step=1e-6, min_step=1e-6, max_step=1e-6,
+                            locate_tolerance=1e-6, predictor="quadratic")
+    result, delivered = _run(m, [(0.0, 0.0), (3e-6, 0.0)], controls)
+    assert result.completed and len(delivered) == 4
+    assert not any(r.event for r in delivered)
+    assert used[:3] == ["first", "quadratic", "linear"] and used[3:] == ["quadratic"]
+
+
 class _Interrupted(Exception):
     pass
 
