@@ -585,7 +585,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                 deliver(_record(model, new, res.iterations, step_len, cuts, "", None))
                 return new
             failure = "unstable"
-        if (failure == "newton" and soft and step_len <= locate
+        if (stability and failure == "newton" and soft and step_len <= locate
                 and predicting.predictor == "quadratic" and state.x_previous is not None):
             # before a snap from a soft state, the same step once more from the linear
             # predictor: the quadratic one extrapolates the last step's motion along the
@@ -594,7 +594,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
             # λ1 = 1.1e-9 N/mm) every corrector failed from the quadratic predictor at
             # 7.8e-5 (normalised), and the snap that followed took 335 descent
             # iterations (~8 min) to 'release' 1.2e-6 N·mm; from the linear one the split
-            # converged at 5e-4 in 10 factorisations.
+            # converged at the same step in 10 factorisations.
             predicting = replace(controls, predictor="linear")
             continue
         if stability and step_len <= locate:
