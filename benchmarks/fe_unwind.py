@@ -61,7 +61,7 @@ def _timed(name, fn):
     return wrapper
 
 
-def _instrument(model: FERod) -> None:
+def _instrument_evaluate(model: FERod) -> None:
     evaluate = model._evaluate
     names = {0: "energy", 1: "gradient", 2: "tangent"}
 
@@ -71,6 +71,20 @@ def _instrument(model: FERod) -> None:
         return evaluate(x, level) if hit else _timed(names[level], evaluate)(x, level)
 
     model._evaluate = timed_evaluate
+
+
+def _instrument(model: FERod) -> None:
+    _instrument_evaluate(model)
+    # the snap's softer stages are copies of the model: time theirs too
+    with_bulk_modulus = model.with_bulk_modulus
+
+    def timed_with_bulk_modulus(bulk_modulus):
+        other = with_bulk_modulus(bulk_modulus)
+        del other._evaluate  # the copy's own class method, not the wrapper of the model's
+        _instrument_evaluate(other)
+        return other
+
+    model.with_bulk_modulus = timed_with_bulk_modulus
 
     def factorize(matrix, method="auto"):
         factor = _timed("factorise", linear.factorize)(matrix, method)

@@ -43,6 +43,7 @@ the z axis at the current node positions.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -180,6 +181,41 @@ class FERod:
         y = (p - self.reference).ravel()
         y[self.clamped] = np.asarray(x)[self.clamped] + np.asarray(dx)[self.clamped]
         return y
+
+    # ------------------------------------------------------------------ snap descent
+    # (optional ClampedModel extension, solver/model.py): solver.stability.snap_to_stable
+    # descends these softer rods first
+    def with_bulk_modulus(self, bulk_modulus: float) -> FERod:
+        """This rod with the bulk modulus K (MPa) in place of its own: the same mesh,
+        dofs, clamps and μ, sharing the assembly data (nothing is rebuilt), with its own
+        evaluation cache."""
+        other = copy.copy(self)
+        other.law = mat.NeoHookean(self.law.shear_modulus, float(bulk_modulus))
+        other._cache_x, other._cache = None, {}
+        return other
+
+    def volumetric_continuation(self) -> list[FERod]:
+        """Softer rods for a long snap descent, softest first: K/μ = 20, 200, … (×10)
+        below this rod's own K/μ (none for K ≤ 20 μ, ν ≲ 0.475).
+
+        Why: a snap moves whole coils through finite rotations, and a Newton step
+        changes volumes to second order in the rotation it takes, which K = 2000 μ
+        penalises: the descent's trust region stays small for hundreds of steps. At
+        K/μ = 20 the same rotations are cheap, and each stage starts the next one ×10
+        stiffer close to its minimum. Measured on the ci rod's injection (the descent
+        after the relaxation along the mode, same minimum E = 2.69658 N·mm, M after
+        −0.061398 N·mm): 702 iterations in one descent at K/μ = 2000; 149 + 35 + 12 with
+        the stages 20, 200, 2000; with the single stage 20: 170 + 128; from K/μ = 5 it
+        found a minimum that the true rod has as a saddle (C/B = 1/(1 + ν) of the rod
+        changes with ν, and with it where the helix bifurcates), hence 20.
+        """
+        mu, k = self.law.shear_modulus, self.law.bulk_modulus
+        ratios = []
+        ratio = 20.0
+        while ratio * mu < 0.5 * k:
+            ratios.append(ratio)
+            ratio *= 10.0
+        return [self.with_bulk_modulus(r * mu) for r in ratios]
 
     # ------------------------------------------------------------------ energy
     def _evaluate(self, x: np.ndarray, level: int) -> dict:

@@ -241,6 +241,40 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
     return None if best is None else (eps_cur, e_best, best)
 
 
+def _descend(model, y, controls, linear_solver, blocks, shift, on_accept) -> NewtonResult:
+    """minimize_energy from y, first through the model's softer stages when it has them
+    (the optional ``volumetric_continuation()``, e.g. FERod's), each descent starting from
+    the minimum of the one before; the iterations of all stages are counted.
+
+    A softer stage's minimum lies above E(y) on the true rod (its volumes are those of a
+    compressible rod), so the true descent from the last one is kept only if it ends
+    below E(y): else the true descent starts again from y itself (it only lowers E, so
+    it cannot then return to the saddle that y has left). ``on_accept`` receives the
+    true descent's iterates that lie below E(y) (so a resumed snap starts from them)."""
+    stages = getattr(model, "volumetric_continuation", None)
+    e_y = float(model.energy(y))
+    noise = 1e-10 * abs(e_y)
+    keep = None if on_accept is None else (
+        lambda x, e: on_accept(x, e) if e < e_y - noise else None)
+    x, spent, stage_shift = y, 0, shift
+    for stage in (stages() if stages is not None else []):
+        soft = minimize_energy(stage, x, controls, linear_solver, blocks, shift=stage_shift)
+        spent += soft.iterations
+        if not soft.converged:
+            break
+        x, stage_shift = soft.x, 0.0
+    if x is not y:
+        res = minimize_energy(model, x, controls, linear_solver, blocks, on_accept=keep)
+        res.iterations += spent
+        if res.converged and res.energy < e_y - noise:
+            return res
+        spent = res.iterations
+    res = minimize_energy(model, y, controls, linear_solver, blocks, shift=shift,
+                          on_accept=keep)
+    res.iterations += spent
+    return res
+
+
 def snap_to_stable(
     model,
     x: np.ndarray,
@@ -320,8 +354,7 @@ def snap_to_stable(
         shift = 2.0 * max(-lam, 0.0) if math.isfinite(lam) else 0.0
         best = None
         for _e, sign, y in starts:
-            res = minimize_energy(model, y, controls, linear_solver, blocks, shift=shift,
-                                  on_accept=on_accept)
+            res = _descend(model, y, controls, linear_solver, blocks, shift, on_accept)
             total += res.iterations
             if res.converged and (best is None or res.energy < best[1].energy - noise):
                 best = (sign, res)

@@ -121,6 +121,31 @@ def test_gradient_and_hessian_match_finite_differences(order, helix):
     assert rod.energy(u) == e and np.array_equal(rod.gradient(u), g)
 
 
+def test_softer_stages_share_the_rod_and_change_only_the_bulk_term(helix):
+    """FERod.with_bulk_modulus and the snap's volumetric_continuation: Π is linear in K
+    (Π = Π_iso + K·V with V the projected volume term), so at any state the energy of
+    the rod with K' is Π_0 + (K'/K)(Π_K − Π_0), to round-off (1e-12 relative: the same
+    element sums in another order of operations); the stages are K/μ = 20 and 200 below
+    the case's 2000; a stage's evaluations leave the rod's own cached ones alone."""
+    rng = np.random.default_rng(3)
+    u = 0.01 * rng.standard_normal(helix.n_dofs)
+    e = helix.energy(u)
+    g = helix.gradient(u).copy()
+    k = helix.law.bulk_modulus
+    iso = helix.with_bulk_modulus(0.0)
+    stages = helix.volumetric_continuation()
+    ratios = [st.law.bulk_modulus / st.law.shear_modulus for st in stages]
+    assert ratios == pytest.approx([20.0, 200.0])
+    assert helix.law.bulk_modulus / helix.law.shear_modulus == pytest.approx(2000.0)
+    e0 = iso.energy(u)
+    assert 0 < e0 < e
+    for st in stages:
+        expected = e0 + st.law.bulk_modulus / k * (e - e0)
+        assert st.energy(u) == pytest.approx(expected, rel=1e-12)
+        assert st.n_dofs == helix.n_dofs and st.assembly is helix.assembly
+    assert helix.energy(u) == e and np.array_equal(helix.gradient(u), g)
+
+
 def test_structured_stiffness_equals_the_generic_tangent_contraction(helix):
     """The element stiffness contracted from the structure of the neo-Hookean tangent
     equals the generic Σ G·(∂P/∂F)·G built from solver.material's fourth-order tangent

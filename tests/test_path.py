@@ -915,3 +915,74 @@ def test_a_release_within_the_works_uncertainty_is_no_snap():
     injection = dict(energy_before=8.30, energy_after=7.80, work=8e-4, energy_released=0.4987,
                      work_uncertainty=2.7e-4, perversions_before=0, perversions_after=1)
     assert not _no_jump({**injection, "perversions_after": 0}, controls)
+
+
+class StiffRing:
+    """A bead (x, y) on a ring of radius 1 about the clamped point (0, c), the ring a
+    spring of stiffness k, under a weight w: E = ½k(r − 1)² + w·y, r = |(x, y − c)|.
+    The bead's top (0, c + 1 + …) is a saddle, its bottom the minimum. A Newton step
+    along the ring leaves it by the square of the angle turned, which k penalises: the
+    3D rod's volumes under a rotation and K = 2000 μ, in two dofs. ``stages``: the
+    stiffnesses of its ``volumetric_continuation`` (softest first; none by default)."""
+
+    n_dofs = 3
+    clamped = np.array([2])
+
+    def __init__(self, k=1e4, w=1.0, stages=(), w_stages=None):
+        self.k, self.w, self.stages = k, w, tuple(stages)
+        self.w_stages = w if w_stages is None else w_stages
+
+    def volumetric_continuation(self):
+        return [StiffRing(k, self.w_stages) for k in self.stages]
+
+    def _d(self, x):
+        d = np.array([x[0], x[1] - x[2]])
+        return d, float(np.hypot(*d))
+
+    def energy(self, x):
+        _, r = self._d(x)
+        return 0.5 * self.k * (r - 1.0) ** 2 + self.w * x[1]
+
+    def gradient(self, x):
+        d, r = self._d(x)
+        f = self.k * (r - 1.0) * d / r
+        return np.array([f[0], f[1] + self.w, -f[1]])
+
+    def hessian(self, x):
+        d, r = self._d(x)
+        dd = np.outer(d, d) / r**2
+        h_d = self.k * (dd + (r - 1.0) / r * (np.eye(2) - dd))
+        j = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -1.0]])
+        return sp.csr_matrix(j.T @ h_d @ j)
+
+
+def _ring_snap(ring, start):
+    from solver.stability import snap_to_stable
+
+    blocks = FreeBlocks(ring.n_dofs, ring.clamped)
+    return snap_to_stable(ring, start, None, math.nan, blocks,
+                          NewtonControls(tolerance=1e-10), 1e-3, "superlu")
+
+
+def test_the_snap_descends_through_the_softer_stages_to_the_same_minimum():
+    """From beside the ring's top (1e-3 rad off it) to the bottom, half a turn away: the
+    descent through the softer rings k = 1e2, 1e3 first ends at the same minimum as the
+    direct descent at k = 1e4 (to 1e-9 of the radius: both converge to 1e-10 of the
+    reaction w over stiffnesses ≥ w), in fewer factorisations (measured 27 against 85;
+    asserted fewer by a third). A continuation whose stages lead the wrong way (their
+    weight reversed: their minimum is the top) costs its iterations and falls back to the
+    direct descent from the start, to the same minimum."""
+    start = np.array([math.sin(1e-3), math.cos(1e-3), 0.0])
+    bottom = np.array([0.0, -1.0 - 1.0 / 1e4, 0.0])  # r − 1 = w/k at the bottom
+
+    def check(outcome):
+        assert outcome is not None and outcome.linearisation.stable
+        assert np.max(np.abs(outcome.x - bottom)) < 1e-9
+        return outcome.iterations
+
+    direct = check(_ring_snap(StiffRing(), start))
+    staged = check(_ring_snap(StiffRing(stages=(1e2, 1e3)), start))
+    wrong = check(_ring_snap(StiffRing(stages=(1e2, 1e3), w_stages=-1.0), start))
+    print(f"\nfactorisations: direct {direct}, staged {staged}, wrong stages {wrong}")
+    assert staged <= 2 * direct / 3
+    assert wrong > direct
