@@ -9,12 +9,13 @@ travelling monotonically from the turned clamp to the other, the plateau torque 
 the biphasic model, the snaps against the finite Kirchhoff rod of the same case, energy
 balance between snaps, every reported state stable.
 
-This is the suite's one long test (~2 000 Newton iterations on 5 475 dofs; see README,
+This is the suite's one long test (~1 500 Newton iterations on 5 475 dofs; see README,
 Verification): the snaps and the soft stretch past the absorption are what a shorter
 protocol would not have.
 
-Measured (2026-12-13, `helixfem run` on a copy of cases/ci: 181 states, 2 091 Newton
-iterations, 560 s next to two other jobs on 2 cores), FE against the rod model and the
+Measured (2026-12-13, `helixfem run` on a copy of cases/ci: 187 states, 1 491 Newton
+iterations, the solve 144 s and the whole test 163 s alone on 2 cores; before the snap's
+softer stages 2 060 iterations, 186 s and 204 s), FE against the rod model and the
 biphasic model:
 - injection by bifurcation at n = 1.3571 (rod 1.3370; biphasic boundary 2.194): M jumps
   +0.0730 N·mm (rod +0.0712), 0.01713 N·mm released (rod 0.01546);
