@@ -243,32 +243,43 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
 
 def _descend(model, y, controls, linear_solver, blocks, shift, on_accept) -> NewtonResult:
     """minimize_energy from y, first through the model's softer stages when it has them
-    (the optional ``volumetric_continuation()``, e.g. FERod's), each descent starting from
-    the minimum of the one before; the iterations of all stages are counted.
+    (the optional ``volumetric_continuation()``, e.g. FERod's): a chain of descents, each
+    from the minimum of the one before, ending on the model itself; the iterations of
+    every descent are counted.
 
-    A softer stage's minimum lies above E(y) on the true rod (its volumes are those of a
-    compressible rod), so the true descent from the last one is kept only if it ends
-    below E(y): else the true descent starts again from y itself (it only lowers E, so
-    it cannot then return to the saddle that y has left). ``on_accept`` receives the
-    true descent's iterates that lie below E(y) (so a resumed snap starts from them)."""
+    A chain is kept only if its last descent ends below E(y). A softer stage's minimum
+    lies above E(y) on the true rod (its volumes are those of a compressible rod), so
+    that is the test that the chain went on from y rather than back: a softer rod
+    bifurcates elsewhere, at the clamps' (n, z) its symmetric state can be stable, and
+    its descent then goes back there (measured on the ci rod's injection: from a
+    relaxation of 1 mm the stage K/μ = 20 went back to its symmetric state; from 3 mm
+    it went on). A chain that fails is tried again without its softest stage, and
+    after the last the descent runs from y on the model alone (it only lowers E, so it
+    cannot return to the saddle that y has left). ``on_accept`` receives the iterates
+    of the model's own descents that lie below E(y) (a resumed snap starts from them)."""
     stages = getattr(model, "volumetric_continuation", None)
+    stages = stages() if stages is not None else []
     e_y = float(model.energy(y))
     noise = 1e-10 * abs(e_y)
     keep = None if on_accept is None else (
         lambda x, e: on_accept(x, e) if e < e_y - noise else None)
-    x, spent, stage_shift = y, 0, shift
-    for stage in (stages() if stages is not None else []):
-        soft = minimize_energy(stage, x, controls, linear_solver, blocks, shift=stage_shift)
-        spent += soft.iterations
-        if not soft.converged:
-            break
-        x, stage_shift = soft.x, 0.0
-    if x is not y:
+    spent = 0
+    for first in range(len(stages)):
+        x, stage_shift = y, shift
+        for stage in stages[first:]:
+            soft = minimize_energy(stage, x, controls, linear_solver, blocks,
+                                   shift=stage_shift)
+            spent += soft.iterations
+            if not soft.converged:
+                break
+            x, stage_shift = soft.x, 0.0
+        if x is y:
+            continue
         res = minimize_energy(model, x, controls, linear_solver, blocks, on_accept=keep)
-        res.iterations += spent
+        spent += res.iterations
         if res.converged and res.energy < e_y - noise:
+            res.iterations = spent
             return res
-        spent = res.iterations
     res = minimize_energy(model, y, controls, linear_solver, blocks, shift=shift,
                           on_accept=keep)
     res.iterations += spent

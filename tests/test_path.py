@@ -933,7 +933,8 @@ class StiffRing:
         self.w_stages = w if w_stages is None else w_stages
 
     def volumetric_continuation(self):
-        return [StiffRing(k, self.w_stages) for k in self.stages]
+        weights = np.broadcast_to(self.w_stages, (len(self.stages),))
+        return [StiffRing(k, float(w)) for k, w in zip(self.stages, weights, strict=True)]
 
     def _d(self, x):
         d = np.array([x[0], x[1] - x[2]])
@@ -986,3 +987,31 @@ def test_the_snap_descends_through_the_softer_stages_to_the_same_minimum():
     print(f"\nfactorisations: direct {direct}, staged {staged}, wrong stages {wrong}")
     assert staged <= 2 * direct / 3
     assert wrong > direct
+
+
+def test_a_chain_that_goes_back_to_the_saddle_is_tried_again_without_its_first_stage():
+    """The first softer ring has its weight reversed, so from beside the top its descent
+    goes back to the top (the saddle y has left, like a softer rod whose symmetric helix
+    is still stable there); the second one goes on, but from the top it stays there, and
+    so does the true descent: that chain ends above E(y). The chain without the first
+    stage then reaches the bottom, the same minimum (1e-9, as above), for fewer
+    factorisations than the direct descent (measured 52 against 77; the failed chain
+    followed by the direct descent costs more than that). y is relaxed across the ring
+    (r − 1 = −w·cos θ/k), as the relaxation's constrained minima are, so it lies below
+    the top's energy."""
+    from solver.stability import _descend
+
+    ring = StiffRing(stages=(1e2, 1e3), w_stages=(-1.0, 1.0))
+    blocks = FreeBlocks(ring.n_dofs, ring.clamped)
+    top = np.array([0.0, 1.0 - 1.0 / 1e4, 0.0])
+    theta = 1e-3
+    start = np.array([math.sin(theta), math.cos(theta), 0.0]) * (1 - math.cos(theta) / 1e4)
+    assert ring.energy(start) < ring.energy(top) - 1e-7
+    bottom = np.array([0.0, -1.0 - 1.0 / 1e4, 0.0])
+    controls = NewtonControls(tolerance=1e-10)
+    res = _descend(ring, start, controls, "superlu", blocks, 0.0, None)
+    direct = _descend(StiffRing(), start, controls, "superlu", blocks, 0.0, None)
+    print(f"\nfactorisations: {res.iterations}, the direct descent {direct.iterations}")
+    for r in (res, direct):
+        assert r.converged and np.max(np.abs(r.x - bottom)) < 1e-9
+    assert res.iterations < direct.iterations
