@@ -314,7 +314,9 @@ def snap_to_stable(
        ε ~ 1e-5 mm, so no finite perturbation along the straight line lowers it, and a
        small one leaves the state inside the residual tolerance.
     2. From there, the Levenberg–Marquardt descent (solver.newton.minimize_energy) to an
-       unconstrained minimum; it only lowers E, so it cannot return to the saddle.
+       unconstrained minimum; it only lowers E, so it cannot return to the saddle. A
+       model with softer stages (``volumetric_continuation``, FERod's) descends through
+       them first (:func:`_descend`), kept only where they end below that start.
     3. If that minimum is unstable (a degenerate saddle), repeat from it along its own
        critical mode, up to ``max_rounds``.
     ``start``: an iterate of an interrupted snap (a descent iterate or a relaxation
