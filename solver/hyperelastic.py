@@ -194,6 +194,11 @@ class FERod:
         other._cache_x, other._cache = None, {}
         return other
 
+    @property
+    def label(self) -> str:
+        """K/μ of this rod, naming a softer stage on the progress bar."""
+        return f"K/μ={self.law.bulk_modulus / self.law.shear_modulus:g}"
+
     def volumetric_continuation(self) -> list[FERod]:
         """Softer rods for a long snap descent, softest first: K/μ = 20, 200, … (×10)
         below this rod's own K/μ (none for K ≤ 20 μ, ν ≲ 0.475).

@@ -212,7 +212,9 @@ class DescentStore:
     of the descent that leaves the stable state number ``step`` at (n, z), and its energy
     (N·mm) — an implementation decides how often to write; ``load(step, n, z, n_dofs)``
     returns the iterate saved for that snap or None; ``clear()`` forgets it once the snap
-    is over. The in-memory default below serves the tests."""
+    is over; ``note(label, energy)`` hears of a descent iterate that is not saved (a
+    softer stage's, labelled by it: solver.stability._descend), for progress only. The
+    in-memory default below serves the tests."""
 
     def __init__(self) -> None:
         self._saved: tuple[int, float, float, np.ndarray] | None = None
@@ -232,6 +234,9 @@ class DescentStore:
 
     def clear(self) -> None:
         self._saved = None
+
+    def note(self, label: str, energy: float = math.nan) -> None:
+        pass
 
 
 @dataclass(frozen=True)
@@ -766,7 +771,8 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         model, x_from, mode, lin_from.min_eigenvalue, blocks, controls.newton, amplitude,
         linear_solver, start=saved,
         on_accept=None if store is None else (
-            lambda x, e: store.save(state.step, n_new, z_new, x, e)))
+            lambda x, e: store.save(state.step, n_new, z_new, x, e)),
+        on_progress=None if store is None else store.note)
     if outcome is None:
         # the store keeps the descent's last iterate: a run stopped here (the descent's
         # budget spent) resumes it with a new budget

@@ -169,9 +169,10 @@ class DescentFile(DescentStore):
     """The descent store of a solve: results/descent.npz (x, the stable state's step, n,
     z), replaced atomically at most every ``interval`` seconds (a save costs one npz
     write of the dof vector; the descent's iterations take 0.3–8 s each).
-    ``on_iterate(k, energy)``, if given, hears of every accepted iterate or relaxation
-    minimum (the k-th of this snap): the progress bar shows it, since a snap can run for
-    many minutes."""
+    ``on_iterate(k, energy, label)``, if given, hears of every accepted iterate or
+    relaxation minimum (the k-th of this snap, label "descent") and of every noted one
+    (a softer stage's: the k-th of that stage, its label): the progress bar shows it,
+    since a snap can run for many minutes."""
 
     def __init__(self, path: str | Path, interval: float = 60.0,
                  on_iterate: Callable[[int, float], None] | None = None):
@@ -179,12 +180,13 @@ class DescentFile(DescentStore):
         self.path, self.interval = Path(path), float(interval)
         self.on_iterate = on_iterate
         self.iterates = 0
+        self._noted = ("", 0)
         self._last = time.monotonic()
 
     def save(self, step, n, z, x, energy=float("nan")):
         self.iterates += 1
         if self.on_iterate is not None:
-            self.on_iterate(self.iterates, float(energy))
+            self.on_iterate(self.iterates, float(energy), "descent")
         now = time.monotonic()
         if now - self._last < self.interval:
             return
@@ -200,9 +202,17 @@ class DescentFile(DescentStore):
                        np.asarray(d["x"], dtype=float))
         return super().load(step, n, z, n_dofs)
 
+    def note(self, label, energy=float("nan")):
+        label = label or "descent"
+        k = self._noted[1] + 1 if self._noted[0] == label else 1
+        self._noted = (label, k)
+        if self.on_iterate is not None:
+            self.on_iterate(k, float(energy), label)
+
     def clear(self):
         super().clear()
         self.iterates = 0
+        self._noted = ("", 0)
         self.path.unlink(missing_ok=True)
 
 
@@ -308,8 +318,8 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         bar.update(frac, step=record.step, n=record.n, z=record.z,
                    M=record.loads.torque, T=record.loads.tension)
 
-    def snapping(k: int, energy: float) -> None:
-        bar.update(last["fraction"], step=last["step"], snap=f"descent iterate {k}",
+    def snapping(k: int, energy: float, label: str = "descent") -> None:
+        bar.update(last["fraction"], step=last["step"], snap=f"{label} iterate {k}",
                    E=energy)
 
     t0 = time.monotonic()

@@ -241,7 +241,8 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
     return None if best is None else (eps_cur, e_best, best)
 
 
-def _descend(model, y, controls, linear_solver, blocks, shift, on_accept) -> NewtonResult:
+def _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
+             on_progress=None) -> NewtonResult:
     """minimize_energy from y, first through the model's softer stages when it has them
     (the optional ``volumetric_continuation()``, e.g. FERod's): a chain of descents, each
     from the minimum of the one before, ending on the model itself; the iterations of
@@ -256,19 +257,31 @@ def _descend(model, y, controls, linear_solver, blocks, shift, on_accept) -> New
     it went on). A chain that fails is tried again without its softest stage, and
     after the last the descent runs from y on the model alone (it only lowers E, so it
     cannot return to the saddle that y has left). ``on_accept`` receives the iterates
-    of the model's own descents that lie below E(y) (a resumed snap starts from them)."""
+    of the model's own descents that lie below E(y) (a resumed snap starts from them);
+    ``on_progress(label, E)`` hears of every other accepted iterate, a stage's (label:
+    the stage's ``label``, else "stage i/k") or the model's above E(y) (label ""), for
+    a progress display only: a stage of fig3's injection ran ~45 min."""
     stages = getattr(model, "volumetric_continuation", None)
     stages = stages() if stages is not None else []
     e_y = float(model.energy(y))
     noise = 1e-10 * abs(e_y)
-    keep = None if on_accept is None else (
-        lambda x, e: on_accept(x, e) if e < e_y - noise else None)
+
+    def keep(x, e):
+        if on_accept is not None and e < e_y - noise:
+            on_accept(x, e)
+        elif on_progress is not None:
+            on_progress("", e)
+
+    def shown(i):
+        label = getattr(stages[i], "label", None) or f"stage {i + 1}/{len(stages)}"
+        return None if on_progress is None else (lambda x, e: on_progress(label, e))
+
     spent = 0
     for first in range(len(stages)):
         x, stage_shift = y, shift
-        for stage in stages[first:]:
-            soft = minimize_energy(stage, x, controls, linear_solver, blocks,
-                                   shift=stage_shift)
+        for i in range(first, len(stages)):
+            soft = minimize_energy(stages[i], x, controls, linear_solver, blocks,
+                                   shift=stage_shift, on_accept=shown(i))
             spent += soft.iterations
             if not soft.converged:
                 break
@@ -299,6 +312,7 @@ def snap_to_stable(
     max_amplitude: float | None = None,
     start: np.ndarray | None = None,
     on_accept=None,
+    on_progress=None,
 ) -> SnapOutcome | None:
     """Descend from the unstable or critical state ``x`` to a stable equilibrium.
 
@@ -327,7 +341,8 @@ def snap_to_stable(
     minimum of the relaxation that lowered E (to save progress: on the coarse fig3 rod's
     injection the relaxation took ~65 min over two rounds before the descent began).
     The probes of the two sides are not reported: a resumed snap must not start on the
-    side that was not taken.
+    side that was not taken. ``on_progress(label, E)`` hears of the descents' other
+    iterates (the softer stages', see :func:`_descend`), for a progress display only.
     Returns None when no stable equilibrium was found.
     """
     total = 0
@@ -367,7 +382,8 @@ def snap_to_stable(
         shift = 2.0 * max(-lam, 0.0) if math.isfinite(lam) else 0.0
         best = None
         for _e, sign, y in starts:
-            res = _descend(model, y, controls, linear_solver, blocks, shift, on_accept)
+            res = _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
+                           on_progress)
             total += res.iterations
             if res.converged and (best is None or res.energy < best[1].energy - noise):
                 best = (sign, res)

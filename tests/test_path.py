@@ -989,6 +989,30 @@ def test_the_snap_descends_through_the_softer_stages_to_the_same_minimum():
     assert wrong > direct
 
 
+def test_the_softer_stages_iterates_reach_the_progress_callback_and_never_the_store():
+    """A stage's iterates lie above E(y) on the true model (its volumes are a softer
+    rod's), so a resumed snap must not start from them: they go to ``on_progress`` with
+    the stage's label, in the order the stages run, and ``on_accept`` (the descent
+    store) only hears of the model's own iterates below E(y)."""
+    from solver.stability import snap_to_stable
+
+    ring = StiffRing(stages=(1e2, 1e3))
+    start = np.array([math.sin(1e-3), math.cos(1e-3), 0.0])
+    e_start = ring.energy(start)
+    saved, shown = [], []
+    outcome = snap_to_stable(ring, start, None, math.nan, FreeBlocks(3, ring.clamped),
+                             NewtonControls(tolerance=1e-10), 1e-3, "superlu",
+                             on_accept=lambda x, e: saved.append((ring.energy(x), e)),
+                             on_progress=lambda label, e: shown.append(label))
+    assert outcome is not None and outcome.linearisation.stable
+    labels = [label for i, label in enumerate(shown) if i == 0 or shown[i - 1] != label]
+    assert labels[:2] == ["stage 1/2", "stage 2/2"] and set(labels) <= {
+        "stage 1/2", "stage 2/2", ""}
+    assert saved and all(e_true == e and e < e_start for e_true, e in saved)
+    # every accepted iterate is heard of once, by one of the two
+    assert len(saved) + len(shown) <= outcome.iterations * (1 + NewtonControls().chord_steps)
+
+
 def test_a_chain_that_goes_back_to_the_saddle_is_tried_again_without_its_first_stage():
     """The first softer ring has its weight reversed, so from beside the top its descent
     goes back to the top (the saddle y has left, like a softer rod whose symmetric helix

@@ -209,11 +209,20 @@ def test_descent_file_saves_at_most_once_per_interval_and_is_removed_after_the_s
     assert np.array_equal(DescentFile(path).load(7, 1.25, 30.0, 6), x)
     again.clear()
     assert not path.exists() and again.load(7, 1.25, 30.0, 6) is None
-    # every iterate reaches on_iterate (the progress bar), numbered within the snap
+    # every iterate reaches on_iterate (the progress bar), numbered within the snap; a
+    # noted one (a softer stage's) is numbered within its stage and never written
     heard = []
-    shown = DescentFile(path, interval=3600.0, on_iterate=lambda k, e: heard.append((k, e)))
+    shown = DescentFile(path, interval=0.0,
+                        on_iterate=lambda k, e, label: heard.append((k, e, label)))
+    shown.note("K/μ=20", 3.0)
+    shown.note("K/μ=20", 2.9)
+    shown.note("K/μ=200", 2.8)
+    assert not path.exists()
     shown.save(7, 1.25, 30.0, x, 2.5)
+    shown.note("", 2.45)  # the rod's own descent above E(y): shown as the descent's
     shown.save(7, 1.25, 30.0, x, 2.4)
     shown.clear()
     shown.save(9, -1.0, 30.0, x, 2.0)
-    assert heard == [(1, 2.5), (2, 2.4), (1, 2.0)]
+    assert heard == [(1, 3.0, "K/μ=20"), (2, 2.9, "K/μ=20"), (1, 2.8, "K/μ=200"),
+                     (1, 2.5, "descent"), (1, 2.45, "descent"), (2, 2.4, "descent"),
+                     (1, 2.0, "descent")]
