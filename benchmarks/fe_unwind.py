@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import solver.linear as linear
@@ -44,56 +43,26 @@ from helixfem.case import load_case
 from solver.hyperelastic import FERod
 from solver.output import read_checkpoint, write_checkpoint
 from solver.path import PathError, controls_from_case, follow_path, waypoints_from_case
+from solver.profile import BUCKETS, Profile, profile_evaluations
 from solver.run import kernel_threads, record_from_arrays, record_to_arrays
 
-TIMES: dict[str, float] = defaultdict(float)
-COUNTS: dict[str, int] = defaultdict(int)
+PROFILE = Profile()
 
 
-def _timed(name, fn):
-    def wrapper(*args, **kwargs):
-        t = time.perf_counter()
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            TIMES[name] += time.perf_counter() - t
-            COUNTS[name] += 1
-    return wrapper
+def _instrument(model: FERod, solver: linear.DirectSolver) -> None:
+    profile_evaluations(model, PROFILE)  # the snap's softer copies too
+    solver.profile = PROFILE
+    # factorisations outside the path's DirectSolver (one-shot ones) are timed as well
+    factorize = linear.factorize
 
+    def timed_factorize(matrix, method="auto"):
+        if isinstance(method, linear.DirectSolver):
+            return factorize(matrix, method)
+        with PROFILE.timed("factorise"):
+            return factorize(matrix, method)
 
-def _instrument_evaluate(model: FERod) -> None:
-    evaluate = model._evaluate
-    names = {0: "energy", 1: "gradient", 2: "tangent"}
-
-    def timed_evaluate(x, level):
-        hit = (model._cache_x is not None and model._cache.get("level", -1) >= level
-               and (model._cache_x.shape == x.shape) and (model._cache_x == x).all())
-        return evaluate(x, level) if hit else _timed(names[level], evaluate)(x, level)
-
-    model._evaluate = timed_evaluate
-
-
-def _instrument(model: FERod) -> None:
-    _instrument_evaluate(model)
-    # the snap's softer stages are copies of the model: time theirs too
-    with_bulk_modulus = model.with_bulk_modulus
-
-    def timed_with_bulk_modulus(bulk_modulus):
-        other = with_bulk_modulus(bulk_modulus)
-        del other._evaluate  # the copy's own class method, not the wrapper of the model's
-        _instrument_evaluate(other)
-        return other
-
-    model.with_bulk_modulus = timed_with_bulk_modulus
-
-    def factorize(matrix, method="auto"):
-        factor = _timed("factorise", linear.factorize)(matrix, method)
-        factor.solve = _timed("back-substitute", factor.solve)
-        return factor
-
-    newton.factorize = stability.factorize = factorize
-    stability.lowest_eigenpairs = _timed("eigenvalues", stability.lowest_eigenpairs)
-    path.snap_to_stable = _timed("snaps", path.snap_to_stable)
+    newton.factorize = stability.factorize = timed_factorize
+    path.snap_to_stable = PROFILE.wrap("snaps", path.snap_to_stable)
 
 
 def _report(wall, records, model):
@@ -110,10 +79,10 @@ def _report(wall, records, model):
               f"{info.get('energy_released', float('nan')):.3g} N·mm, descent iterations "
               f"{info.get('descent_iterations')}")
     print(f"{'bucket':16s} {'calls':>7s} {'seconds':>9s} {'share':>6s}")
-    for name in ("energy", "gradient", "tangent", "factorise", "back-substitute",
-                 "eigenvalues", "snaps"):
-        print(f"{name:16s} {COUNTS[name]:7d} {TIMES[name]:9.1f} "
-              f"{100 * TIMES[name] / max(wall, 1e-9):5.0f}%")
+    for name in (*BUCKETS, "snaps"):
+        seconds = PROFILE.seconds.get(name, 0.0)
+        print(f"{name:16s} {PROFILE.calls.get(name, 0):7d} {seconds:9.1f} "
+              f"{100 * seconds / max(wall, 1e-9):5.0f}%")
 
 
 def _record_from_frame(case, run_dir: str, step: str):
@@ -177,12 +146,12 @@ def main() -> None:
     threads = kernel_threads(case.solver.threads if args.threads is None else args.threads)
     model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
                   threads=threads)
-    _instrument(model)
     start = record_from_arrays(read_checkpoint(args.start)) if args.start else None
     if args.frame:
         start = _record_from_frame(case, *args.frame.rsplit(":", 1))
     records = []
     solver = linear.DirectSolver(args.linear_solver or case.solver.linear_solver)
+    _instrument(model, solver)
     t0 = time.perf_counter()
 
     def on_step(r):

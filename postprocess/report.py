@@ -284,8 +284,11 @@ def _run_rows(cdir, tables, solve, run) -> list[list]:
             rows.append(["lowest eigenvalue of H_ff over the states",
                          f"{np.nanmin(fe['min_eigenvalue']):.4g} N/mm"])
     if solve:
-        rows.append(["FE solve", f"{solve.get('steps')} steps in this session, "
-                     f"{_fmt(solve.get('wall_time'))} s, completed: {solve.get('completed')}"
+        sessions = len(solve.get("sessions", [solve]))
+        rows.append(["FE solve", f"{solve.get('steps')} steps, {solve.get('iterations')} "
+                     f"Newton iterations, {_fmt(solve.get('wall_time'))} s in {sessions} "
+                     f"solve session{'s' if sessions > 1 else ''}, completed: "
+                     f"{solve.get('completed')}"
                      + (f", stopped: {html.escape(str(solve['stopped']))}"
                         if solve.get("stopped") else "")])
         for ev in solve.get("events", []):

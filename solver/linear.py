@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg.lapack as lapack
@@ -164,17 +164,28 @@ class DirectSolver:
     perturbing pivots (exactly or nearly singular to working precision, or indefinite
     beyond what its supernodal pivoting handles) is factorised by SuperLU instead, so
     the solutions never come from a perturbed matrix.
+    ``profile``: a solver.profile.Profile that times the factorisations ('factorise'),
+    the solves with their factors ('back-substitute') and the eigenvalues solved with
+    this solver (solver.stability.lowest_eigenpairs).
     """
 
-    def __init__(self, method: str = "auto"):
+    def __init__(self, method: str = "auto", profile=None):
         self.method = method
         resolve_method(method)
+        self.profile = profile
         self._pardiso = None
         self.fallbacks = 0  # matrices PARDISO handed to SuperLU
         if method == "pardiso" or (method == "auto" and pardiso_available()):
             self._pardiso = PardisoLDLT()
 
     def factorize(self, matrix: sp.spmatrix) -> Factor:
+        if self.profile is None:
+            return self._factorize(matrix)
+        with self.profile.timed("factorise"):
+            factor = self._factorize(matrix)
+        return replace(factor, solve=self.profile.wrap("back-substitute", factor.solve))
+
+    def _factorize(self, matrix: sp.spmatrix) -> Factor:
         a = sp.csr_matrix(matrix)
         if self.method == "auto":
             banded = _banded_if_narrow(a)

@@ -45,6 +45,7 @@ import contextlib
 import math
 import signal
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -747,7 +748,10 @@ def _no_jump(info: dict, controls: PathControls) -> bool:
 
 def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, arc_new,
           stage, segments, controls, blocks, linear_solver, amplitude, store=None):
-    """Descend to a stable state at (n_new, z_new) past a critical point; None if none."""
+    """Descend to a stable state at (n_new, z_new) past a critical point; None if none.
+    The event's info has its wall time (s, the descent's; a resumed snap's counts from
+    its resumption)."""
+    t0 = time.perf_counter()
     if failure == "unstable":
         kind = "bifurcation"
         x_from, lin_from, e_from = res.x, lin_new, res.energy
@@ -809,6 +813,7 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         n_lo=n_lo, z_lo=z_lo, n_hi=n_new, z_hi=z_new,
         descent_iterations=outcome.iterations, descent_rounds=outcome.rounds,
         mode_sign=outcome.sign,
+        wall_time=time.perf_counter() - t0,
     )
     new = _State(outcome.x, g_after, outcome.result.energy, outcome.linearisation, stage,
                  arc_new, n_new, z_new, controls.initial_step, state.step + 1)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from helixfem.case import Case, CaseError
+from solver.linear import DirectSolver
 from solver.model import Loads
 from solver.output import (
     HistoryFile,
@@ -41,6 +42,7 @@ from solver.path import (
     follow_path,
     waypoints_from_case,
 )
+from solver.profile import Profile, merged, profile_evaluations
 
 RESULT_FILES = ["history.csv", "checkpoint.npz", "solution.pvd", "descent.npz"]
 _RECORD_SCALARS = ("step", "stage", "n", "z", "energy", "iterations", "min_eigenvalue",
@@ -58,6 +60,7 @@ class SolveReport:
     stopped: str = ""
     wall_time: float = 0.0
     resumed_from: int | None = None
+    time: dict = field(default_factory=dict)  # solver.profile buckets
 
 
 # ---------------------------------------------------------------------------- rows
@@ -244,10 +247,14 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     rod_mesh = load_or_build_mesh(case, cdir, say)
     model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
                   threads=kernel_threads(case.solver.threads))
+    profile = Profile()
+    profile_evaluations(model, profile)
+    linear_solver = DirectSolver(case.solver.linear_solver, profile=profile)
     stations = section_stations(rod_mesh)  # once: the contact gap's centerline stations
     waypoints = waypoints_from_case(case)
     controls = controls_from_case(case)
     report = SolveReport()
+    earlier: list[dict] = []  # the sessions of this run before a resume
 
     start = None
     frames = FrameWriter(cdir.results, rod_mesh, model)
@@ -264,6 +271,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         frames.resume(read_pvd(cdir.results / "solution.pvd")[: int(ck["frames"])]
                       if (cdir.results / "solution.pvd").exists() else [])
         report.resumed_from = start.step
+        earlier = _solve_sessions(cdir.results / "solve.json")
         say(f"solve: resuming after step {start.step} at n = {start.n:.6g}, z = {start.z:.6g}")
     history = HistoryFile(cdir.history, append=resuming)
     kept = read_history(cdir.history) if resuming else []
@@ -325,7 +333,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     t0 = time.monotonic()
     try:
         result = follow_path(model, waypoints, controls, on_step=on_step, start=start,
-                             linear_solver=case.solver.linear_solver,
+                             linear_solver=linear_solver,
                              stability=case.solver.stability, progress=progress,
                              keep_states=False,
                              descent_store=DescentFile(cdir.results / "descent.npz",
@@ -335,27 +343,54 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         bar.close()
         report.stopped = "interrupted"
         report.wall_time = time.monotonic() - t0
-        _write_solve_json(cdir, report)
+        _write_solve_json(cdir, report, profile, earlier)
         raise
     except PathError as exc:
         bar.close()
         report.stopped = str(exc)
         report.wall_time = time.monotonic() - t0
-        _write_solve_json(cdir, report)
+        _write_solve_json(cdir, report, profile, earlier)
         say(f"solve: stopped: {exc}; {report.steps} converged steps kept in {cdir.history}")
         return 1
     report.wall_time = time.monotonic() - t0
     bar.close()
-    _write_solve_json(cdir, report)
+    _write_solve_json(cdir, report, profile, earlier)
     say(f"solve: {report.steps} steps, {report.iterations} Newton iterations, "
         f"{len(report.events)} snaps, {report.wall_time:.1f} s")
     return 0
 
 
-def _write_solve_json(cdir, report: SolveReport) -> Path:
-    """results/solve.json: this solve's statistics and events (run.json gathers them)."""
+def _solve_sessions(path: Path) -> list[dict]:
+    """The solve sessions recorded in an earlier solve.json (one written before sessions
+    were kept is one session); none when there is no readable file."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    return list(data["sessions"]) if "sessions" in data else [data]
+
+
+def _write_solve_json(cdir, report: SolveReport, profile: Profile,
+                      earlier: list[dict]) -> Path:
+    """results/solve.json: the whole run's statistics and events — the sums over its
+    solve sessions (a resumed run adds one; none is overwritten) — and each session's
+    own under "sessions", with its profile (solver.profile). run.json gathers them.
+    ``steps`` counts each converged state once while checkpoint_every = 1 (a resume
+    restarts after the last checkpoint)."""
     from solver.output import atomic_write_text
 
+    report.time = profile.as_dict()
+    sessions = [*earlier, dict(report.__dict__)]
+    total = dict(report.__dict__)
+    total.update(
+        steps=sum(int(s.get("steps", 0)) for s in sessions),
+        iterations=sum(int(s.get("iterations", 0)) for s in sessions),
+        events=[e for s in sessions for e in s.get("events", [])],
+        wall_time=sum(float(s.get("wall_time", 0.0)) for s in sessions),
+        resumed_from=sessions[0].get("resumed_from"),
+        time=merged(s.get("time") for s in sessions),
+        sessions=sessions,
+    )
     path = cdir.results / "solve.json"
-    atomic_write_text(path, json.dumps(report.__dict__, indent=1, default=float) + "\n")
+    atomic_write_text(path, json.dumps(total, indent=1, default=float) + "\n")
     return path

@@ -15,6 +15,7 @@ A state is stable when the lowest eigenvalue of the free-free tangent H_ff is po
 from __future__ import annotations
 
 import math
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,19 +66,24 @@ def lowest_eigenpairs(
     ``factor`` must factorise H_ff − σI; with ``factor=None`` it is computed here.
     """
     n = h_ff.shape[0]
+    profile = getattr(linear_solver, "profile", None)
+    timed = nullcontext if profile is None else (lambda: profile.timed("eigenvalues"))
     if n <= DENSE_LIMIT or k >= n - 1:
         dense = h_ff.toarray() if sp.issparse(h_ff) else np.asarray(h_ff)
         # only the k lowest pairs (LAPACK dsyevr): 18× faster than the full numpy eigh on
         # a 137-dof rod tangent on the loaded 2-core machine (0.03 s against 0.59 s)
         m = min(max(k, 1), n)
-        w, v = sla.eigh(0.5 * (dense + dense.T), subset_by_index=[0, m - 1], driver="evr")
+        with timed():
+            w, v = sla.eigh(0.5 * (dense + dense.T), subset_by_index=[0, m - 1],
+                            driver="evr")
         return w, v
     if factor is None:
         shifted = h_ff - sigma * sp.identity(n, format="csr") if sigma else h_ff
         factor = factorize(shifted, linear_solver)
     op = spla.LinearOperator((n, n), matvec=factor.solve, dtype=float)
     v0 = np.random.default_rng(20231017).standard_normal(n)
-    w, v = spla.eigsh(h_ff, k=k, sigma=sigma, which="LM", OPinv=op, v0=v0, tol=1e-10)
+    with timed():
+        w, v = spla.eigsh(h_ff, k=k, sigma=sigma, which="LM", OPinv=op, v0=v0, tol=1e-10)
     order = np.argsort(w)
     return w[order], v[:, order]
 

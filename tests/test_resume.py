@@ -135,6 +135,25 @@ def test_sigterm_stops_the_solve_like_ctrl_c(tmp_path):
     solve = json.loads((case / "results" / "solve.json").read_text())
     assert solve["stopped"] == "interrupted" and solve["steps"] >= 3
     assert_files_valid(case)
+    # the resumed solve adds its session to solve.json and keeps the interrupted one:
+    # the totals are the sums, and each session has its own profile
+    proc = subprocess.run(solve_cmd(case, "--resume"), capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    table = assert_files_valid(case)
+    run = json.loads((case / "results" / "solve.json").read_text())
+    first, second = run["sessions"]
+    assert first["stopped"] == "interrupted" and second["completed"] and run["completed"]
+    assert second["resumed_from"] == first["steps"] - 1
+    assert run["steps"] == first["steps"] + second["steps"] == len(table["step"])
+    assert run["iterations"] == first["iterations"] + second["iterations"]
+    assert run["wall_time"] == pytest.approx(first["wall_time"] + second["wall_time"])
+    for name in ("tangent", "factorise", "back-substitute", "eigenvalues"):
+        calls = [sess["time"][name]["calls"] for sess in (first, second)]
+        assert min(calls) > 0 and run["time"][name]["calls"] == sum(calls), name
+        assert run["time"][name]["seconds"] <= run["wall_time"]
+    # every Newton iteration factorises once; the eigenvalues and the line search add
+    assert run["time"]["factorise"]["calls"] >= run["iterations"]
 
 
 def test_history_has_the_contact_gap(reference):
