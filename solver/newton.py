@@ -714,6 +714,7 @@ def soft_mode_solve(
     last = None  # the last converged constrained minimum
     failures = 0
     guessed = False  # was the last move capped or bisected (not a Newton step on F′)?
+    roundoff = None  # the forces' round-off level, N
     for _ in range(SOFT_MODE_ROUNDS):
         cm = constrained_minimum(model, start, x0, phi, a, controls, linear_solver, blocks,
                                  curvature=guessed, stall=True)
@@ -737,8 +738,11 @@ def soft_mode_solve(
         # reached μ ~ 1e-12 and ‖g_f‖ = 3e-9 N in 5 rounds, under a round-off level
         # of > 3e-7 N, and then spent its budget moving a by nothing (4 steps there:
         # ~110 factorisations each, the split's 52–61 of them wasted).
-        if r <= controls.tolerance * scale or r <= residual_resolution(model, cm.x, blocks,
-                                                                         controls):
+        # (the round-off level of the first round serves them all: H's diagonal and |x|
+        # hardly change within a step, and each re-evaluation re-split H_ff)
+        if roundoff is None and r > controls.tolerance * scale:
+            roundoff = residual_resolution(model, cm.x, blocks, controls)
+        if r <= controls.tolerance * scale or r <= roundoff:
             reason = "converged" if r <= controls.tolerance * scale else "roundoff"
             return NewtonResult(cm.x, True, iterations, reason, [r], scale, cm.energy,
                                 cm.gradient)
