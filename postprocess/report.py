@@ -291,6 +291,15 @@ def _run_rows(cdir, tables, solve, run) -> list[list]:
                      f"{solve.get('completed')}"
                      + (f", stopped: {html.escape(str(solve['stopped']))}"
                         if solve.get("stopped") else "")])
+        spent = solve.get("time") or {}
+        profiled = sum(float(x.get("wall_time", 0.0)) for x in solve.get("sessions", [solve])
+                       if x.get("time"))
+        if spent and profiled > 0:
+            # solver.profile's buckets, inclusive (the eigenvalues' solves are also
+            # back-substitutions)
+            rows.append(["FE solve time", ", ".join(
+                f"{name} {100 * v['seconds'] / profiled:.0f} % ({v['calls']} calls)"
+                for name, v in spent.items()) + f" of {_fmt(profiled)} s profiled"])
         for ev in solve.get("events", []):
             rows.append([f"event: {html.escape(str(ev.get('event')))}",
                          f"step {ev.get('step')}, n = {_fmt(ev.get('n'))}, kind "

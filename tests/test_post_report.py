@@ -88,8 +88,14 @@ def build_case_dir(root, *, with_fe=True, collapse_last=True):
                             "perversions": int(perv[k]), "iterations": 3,
                             "min_eigenvalue": 0.1, "event": event[k]})
             writer.write(rec, model.chirality(x))
+        # two solve sessions, the first one from before the profile was recorded
+        time = {"tangent": {"seconds": 0.5, "calls": 20},
+                "factorise": {"seconds": 0.25, "calls": 20}}
+        sessions = [{"steps": 10, "wall_time": 1.0, "stopped": "interrupted"},
+                    {"steps": int(n.size) - 10, "wall_time": 1.0, "time": time}]
         (results / "solve.json").write_text(json.dumps(
-            {"steps": int(n.size), "completed": True, "stopped": "", "wall_time": 1.0,
+            {"steps": int(n.size), "completed": True, "stopped": "", "wall_time": 2.0,
+             "iterations": 3 * int(n.size), "time": time, "sessions": sessions,
              "events": [{"step": i_inj, "event": "injection", "n": n[i_inj]}]}))
     # the Kirchhoff rod: the FE's profile shifted by 0.05 turn, with a state column
     rows = np.flatnonzero(stage == 1)
@@ -173,6 +179,9 @@ def test_report_is_self_contained_and_warns(posted):
     assert f"step {last}" in page and "Self-contact" in page  # the squashed last state
     assert "No Kirchhoff rod results" not in page
     assert "plateau torque" in page and "-0.02" in page
+    # the solve's sessions and its profile, as shares of the profiled session's wall time
+    assert "2 solve sessions" in page
+    assert "tangent 50 % (20 calls), factorise 25 % (20 calls) of 1 s profiled" in page
 
 
 def test_post_without_fe_results_still_reports_the_models(tmp_path):
