@@ -538,10 +538,19 @@ def test_resume_reproduces_the_run_bit_for_bit(predictor):
         for a, b in zip(full[k + 1:], rest, strict=True):
             assert np.array_equal(a.x, b.x)
             assert (a.step, a.stage, a.n, a.z, a.arc, a.energy, a.loads, a.iterations,
-                    a.min_eigenvalue, a.event, a.event_info, a.step_size, a.next_step,
-                    a.cuts) == (b.step, b.stage, b.n, b.z, b.arc, b.energy, b.loads,
-                                b.iterations, b.min_eigenvalue, b.event, b.event_info,
-                                b.step_size, b.next_step, b.cuts)
+                    a.min_eigenvalue, a.event, _timeless(a.event_info), a.step_size,
+                    a.next_step, a.cuts) == (
+                        b.step, b.stage, b.n, b.z, b.arc, b.energy, b.loads, b.iterations,
+                        b.min_eigenvalue, b.event, _timeless(b.event_info), b.step_size,
+                        b.next_step, b.cuts)
+
+
+def _timeless(info):
+    """A snap's info without its wall time, the one entry a rerun does not repeat."""
+    if info is None:
+        return None
+    assert info["wall_time"] >= 0
+    return {k: v for k, v in info.items() if k != "wall_time"}
 
 
 def test_ctrl_c_propagates_after_the_step_is_delivered():
