@@ -178,7 +178,7 @@ class DescentFile(DescentStore):
     since a snap can run for many minutes."""
 
     def __init__(self, path: str | Path, interval: float = 60.0,
-                 on_iterate: Callable[[int, float], None] | None = None):
+                 on_iterate: Callable[[int, float, str], None] | None = None):
         super().__init__()
         self.path, self.interval = Path(path), float(interval)
         self.on_iterate = on_iterate
