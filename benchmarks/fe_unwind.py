@@ -36,9 +36,7 @@ import time
 from pathlib import Path
 
 import solver.linear as linear
-import solver.newton as newton
 import solver.path as path
-import solver.stability as stability
 from helixfem.case import load_case
 from solver.hyperelastic import FERod
 from solver.output import read_checkpoint, write_checkpoint
@@ -51,17 +49,7 @@ PROFILE = Profile()
 
 def _instrument(model: FERod, solver: linear.DirectSolver) -> None:
     profile_evaluations(model, PROFILE)  # the snap's softer copies too
-    solver.profile = PROFILE
-    # factorisations outside the path's DirectSolver (one-shot ones) are timed as well
-    factorize = linear.factorize
-
-    def timed_factorize(matrix, method="auto"):
-        if isinstance(method, linear.DirectSolver):
-            return factorize(matrix, method)
-        with PROFILE.timed("factorise"):
-            return factorize(matrix, method)
-
-    newton.factorize = stability.factorize = timed_factorize
+    solver.profile = PROFILE  # every factorisation of the path goes through it
     path.snap_to_stable = PROFILE.wrap("snaps", path.snap_to_stable)
 
 
