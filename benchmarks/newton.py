@@ -94,6 +94,22 @@ def bench_assembly(args):
     t_egh, _ = _best(lambda: rod.energy_gradient_hessian(fresh()))
     print(f"FERod energy {t_e:.3f} s, energy+gradient {t_eg:.3f} s, "
           f"energy+gradient+tangent {t_egh:.3f} s (best of 3)  [{_load()}]")
+    from solver import assembly as asm
+
+    ue = a.gather(u)
+    stiff = np.empty((a.n_elements, 3 * a.n_local_nodes, 3 * a.n_local_nodes))
+
+    def element_tangents():
+        for sl in a.chunks():
+            asm.mixed_neo_hookean(rod.law, a.grad[sl], a.dV[sl], rod.modes,
+                                  rod.mass_inv[sl], ue[sl], want_stiffness=True,
+                                  grad_aqj=a.grad_aqj[sl], stiffness_out=stiff[sl])
+
+    t_k, _ = _best(element_tangents)
+    t_a, _ = _best(lambda: a.assemble_matrix(stiff))
+    print(f"of which the element kernels (forces and tangents) {t_k:.3f} s, the CSR "
+          f"assembly of their {stiff.size / 1e6:.1f} M entries {t_a:.3f} s (best of 3)  "
+          f"[{_load()}]")
 
     try:
         import felupe as fe

@@ -180,7 +180,8 @@ def mixed_neo_hookean(law: mat.NeoHookean, grad: np.ndarray, dV: np.ndarray,
                       modes: np.ndarray, mass_inv: np.ndarray, ue: np.ndarray,
                       want_force: bool = True, want_stiffness: bool = False,
                       grad_aqj: np.ndarray | None = None,
-                      pressure_geometric: bool = True) -> ElementResult:
+                      pressure_geometric: bool = True,
+                      stiffness_out: np.ndarray | None = None) -> ElementResult:
     """Condensed mixed neo-Hookean element energies, forces, stiffnesses (one pass).
 
     grad (E, Q, A, 3) dN/dX; dV (E, Q) mm³; modes (Q, P) pressure modes at the
@@ -190,6 +191,8 @@ def mixed_neo_hookean(law: mat.NeoHookean, grad: np.ndarray, dV: np.ndarray,
     pressure_geometric=False leaves out the geometric stiffness of the pressure,
     p_h ∂²J/∂F² (the p_h J terms of c3 and c4 below): the exact Hessian minus that term,
     for Newton iterations far from equilibrium (see ``solver.hyperelastic``).
+    stiffness_out: optional (E, 3A, 3A) array the stiffness is written into (the
+    caller's slice of all elements' matrices: saves a copy of the largest array).
 
     The stiffness never forms the fourth-order tangent: with G_a = dN_a/dX, the spatial
     gradients g_a = F⁻ᵀ G_a and f_a = F G_a, the tangent of ``material`` contracts to
@@ -197,8 +200,12 @@ def mixed_neo_hookean(law: mat.NeoHookean, grad: np.ndarray, dV: np.ndarray,
         K[(a,i),(b,k)] = Σ_q dV [ c1 δ_ik G_a·G_b + c2 (f_ai g_bk + g_ai f_bk)
                                   + c3 g_ai g_bk + c4 g_ak g_bi ]  +  K b_eᵀ M_e⁻¹ b_e
 
-    with c1 = μJ^{-2/3}, c2 = −2/3 c1, c3 = 2/9 c1 I1 + p_h J, c4 = 1/3 c1 I1 − p_h J,
-    i.e. a few stacked matmuls over the quadrature points of each element.
+    with c1 = μJ^{-2/3}, c2 = −2/3 c1, c3 = 2/9 c1 I1 + p_h J, c4 = 1/3 c1 I1 − p_h J.
+    The c2, c3 and pressure terms are one stacked matmul Lᵀ R over an inner dimension
+    of 2Q + P, with L = [f; g; b] and R = [c2 g; c2 f + c3 g; K M⁻¹ b]; the c4 term (its
+    component indices swapped) and the c1 term (block diagonal in the components) are
+    two smaller ones. Every pass over the (E, 3A, 3A) array costs as much as a matmul
+    here, so fewer, longer matmuls are faster (benchmarks/newton.py assembly).
     """
     ne, nq, na, _ = grad.shape
     H = deformation_gradient(grad, ue)
@@ -235,15 +242,19 @@ def mixed_neo_hookean(law: mat.NeoHookean, grad: np.ndarray, dV: np.ndarray,
         m = 3 * na
         gv = gs.reshape(ne, nq, m)
         fv = fs.reshape(ne, nq, m)
-        gT = np.swapaxes(gv, 1, 2)  # (E, 3A, Q)
-        c2 = (-2.0 / 3.0) * c1 * dV
         pg = pj if pressure_geometric else 0.0
-        c3 = ((2.0 / 9.0) * c1 * i1 + pg) * dV
-        c4 = (c1 * i1 / 3.0 - pg) * dV
-        kfg = np.matmul(np.swapaxes(fv, 1, 2), c2[..., None] * gv)
-        K = kfg + np.swapaxes(kfg, 1, 2)
-        K += np.matmul(gT, c3[..., None] * gv)
-        w4 = np.matmul(gT, c4[..., None] * gv).reshape(ne, na, 3, na, 3)
+        c2 = ((-2.0 / 3.0) * c1 * dV)[..., None]
+        c3 = (((2.0 / 9.0) * c1 * i1 + pg) * dV)[..., None]
+        c4 = ((c1 * i1 / 3.0 - pg) * dV)[..., None]
+        # b_p = ∫ q_p J g dV: the rank-P term of the condensed pressure, K bᵀ M⁻¹ b
+        b = np.matmul((modes.T[None] * (J * dV)[:, None, :]), gv)  # (E, P, 3A)
+        left = np.concatenate([fv, gv, b], axis=1)
+        right = np.concatenate(
+            [c2 * gv, c2 * fv + c3 * gv, law.bulk_modulus * np.matmul(mass_inv, b)], axis=1)
+        if stiffness_out is not None and not stiffness_out.flags.c_contiguous:
+            raise ValueError("stiffness_out must be C-contiguous (it is reshaped in place)")
+        K = np.matmul(np.swapaxes(left, 1, 2), right, out=stiffness_out)
+        w4 = np.matmul(np.swapaxes(gv, 1, 2), c4 * gv).reshape(ne, na, 3, na, 3)
         K5 = K.reshape(ne, na, 3, na, 3)
         K5 += w4.transpose(0, 1, 4, 3, 2)  # c4 g_ak g_bi: swap the component indices
         if grad_aqj is None:
@@ -252,9 +263,6 @@ def mixed_neo_hookean(law: mat.NeoHookean, grad: np.ndarray, dV: np.ndarray,
         S = np.matmul(gw, np.swapaxes(grad_aqj, 1, 2))  # Σ_q c1 dV G_a·G_b, (E, A, A)
         for i in range(3):
             K5[:, :, i, :, i] += S
-        # rank-P term of the condensed pressure: K bᵀ M⁻¹ b, b_p = ∫ q_p J g dV
-        b = np.matmul((modes.T[None] * (J * dV)[:, None, :]), gv)  # (E, P, 3A)
-        K += law.bulk_modulus * np.matmul(np.swapaxes(b, 1, 2), np.matmul(mass_inv, b))
     return ElementResult(energy, force, K, admissible, max_pressure)
 
 

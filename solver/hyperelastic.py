@@ -248,7 +248,8 @@ class FERod:
             return sl, asm.mixed_neo_hookean(
                 self.law, a.grad[sl], a.dV[sl], self.modes, self.mass_inv[sl], ue[sl],
                 want_force=level >= 1, want_stiffness=level >= 2, grad_aqj=a.grad_aqj[sl],
-                pressure_geometric=geometric)
+                pressure_geometric=geometric,
+                stiffness_out=stiff[sl] if level >= 2 else None)
 
         for sl, r in self._map(kernel, list(a.chunks())):
             energy += float(r.energy.sum())
@@ -256,8 +257,6 @@ class FERod:
             max_pressure = max(max_pressure, r.max_pressure)
             if level >= 1:
                 force[sl] = r.force
-            if level >= 2:
-                stiff[sl] = r.stiffness
         out = {"level": level, "energy": energy if admissible else math.inf,
                "admissible": admissible, "max_pressure": max_pressure}
         if not math.isfinite(out["energy"]):

@@ -172,6 +172,25 @@ def test_structured_stiffness_equals_the_generic_tangent_contraction(helix):
     assert np.allclose(r.stiffness, K, rtol=0, atol=1e-10 * np.abs(K).max())
 
 
+def test_stiffness_written_into_the_callers_array_is_the_one_returned(helix):
+    """stiffness_out (FERod's slice of all elements' matrices) receives exactly the
+    matrices the kernel returns without it, in place; a strided array is refused, since
+    the kernel reshapes it in place and would otherwise fill a copy."""
+    a = helix.assembly
+    sl = slice(0, 5)
+    ue = 0.02 * np.random.default_rng(3).standard_normal((5, a.n_local_nodes, 3))
+    args = (helix.law, a.grad[sl], a.dV[sl], helix.modes, helix.mass_inv[sl], ue)
+    alone = asm.mixed_neo_hookean(*args, want_stiffness=True).stiffness
+    out = np.full((7, 3 * a.n_local_nodes, 3 * a.n_local_nodes), np.nan)
+    r = asm.mixed_neo_hookean(*args, want_stiffness=True, stiffness_out=out[1:6])
+    assert np.shares_memory(r.stiffness, out)
+    assert np.array_equal(out[1:6], alone)
+    assert np.isnan(out[0]).all() and np.isnan(out[6]).all()
+    with pytest.raises(ValueError, match="C-contiguous"):
+        asm.mixed_neo_hookean(*args, want_stiffness=True,
+                              stiffness_out=np.empty((10,) + out.shape[1:])[::2])
+
+
 def test_auto_tangent_drops_only_the_pressure_geometric_term_far_from_equilibrium(helix):
     """tangent='auto': the exact Hessian near equilibrium; far from it, the exact one
     minus Σ G·(p_h ∂²J/∂F²)·G (checked element by element against the generic
