@@ -57,7 +57,7 @@ class SolveReport:
     iterations: int = 0
     events: list = field(default_factory=list)
     completed: bool = False
-    stopped: str = ""
+    stopped: str = ""  # '', 'interrupted', the PathError; 'running' in solve.json mid-run
     wall_time: float = 0.0
     resumed_from: int | None = None
     time: dict = field(default_factory=dict)  # solver.profile buckets
@@ -275,6 +275,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         say(f"solve: resuming after step {start.step} at n = {start.n:.6g}, z = {start.z:.6g}")
     history = HistoryFile(cdir.history, append=resuming)
     kept = read_history(cdir.history) if resuming else []
+    earlier = _close_killed_session(earlier, kept)
     rows = len(kept)
     # the perversion count of the last row, for a continuous event at the next one
     last_count = {"perversions": _int_or_none(kept[-1].get("perversions")) if kept else None}
@@ -297,11 +298,6 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         row.update(clamp_traction_loads(model, record.x))
         history.append(row)
         rows += 1
-        every = case.output.vtu_every
-        if every and (record.step % every == 0 or record.event):
-            frames.write(record, chir)
-        if record.step % case.output.checkpoint_every == 0 or record.event:
-            write_checkpoint(cdir.checkpoint, record_to_arrays(record, rows, frames.count))
         report.steps += 1
         report.iterations += record.iterations
         if row["event"]:
@@ -310,6 +306,16 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
             info.update(record.event_info or {})
             report.events.append(info)
             say(f"\nsolve: {row['event']} at n = {record.n:.4f} (step {record.step})")
+        every = case.output.vtu_every
+        if every and (record.step % every == 0 or record.event):
+            frames.write(record, chir)
+        if record.step % case.output.checkpoint_every == 0 or record.event:
+            write_checkpoint(cdir.checkpoint, record_to_arrays(record, rows, frames.count))
+            # this session so far, so that a killed process (SIGKILL, a lost machine)
+            # leaves its figures up to this checkpoint (_close_killed_session)
+            report.wall_time = time.monotonic() - t0
+            report.stopped = "running"
+            _write_solve_json(cdir, report, profile, earlier)
 
     def fraction(record: StepRecord) -> float:
         stage = min(record.stage, len(seg_len) - 1)
@@ -353,6 +359,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
         say(f"solve: stopped: {exc}; {report.steps} converged steps kept in {cdir.history}")
         return 1
     report.wall_time = time.monotonic() - t0
+    report.stopped = ""
     bar.close()
     _write_solve_json(cdir, report, profile, earlier)
     say(f"solve: {report.steps} steps, {report.iterations} Newton iterations, "
@@ -368,6 +375,26 @@ def _solve_sessions(path: Path) -> list[dict]:
     except (OSError, ValueError):
         return []
     return list(data["sessions"]) if "sessions" in data else [data]
+
+
+def _close_killed_session(sessions: list[dict], kept: list[dict]) -> list[dict]:
+    """The earlier sessions with a killed one closed: a session still 'running' in
+    solve.json ended without a word (SIGKILL, a lost machine). It is labelled 'killed';
+    its steps and iterations are recounted from the history rows the resume keeps (those
+    after the step it started from, up to the checkpoint), so that the run's totals
+    count every kept state once. Its wall time and profile are those of its last
+    checkpoint."""
+    if not sessions or sessions[-1].get("stopped") != "running":
+        return sessions
+    last = dict(sessions[-1])
+    after = last.get("resumed_from")
+    after = -1 if after is None else int(after)
+    mine = [r for r in kept if int(r["step"]) > after]
+    last_step = int(mine[-1]["step"]) if mine else after
+    last.update(stopped="killed", steps=len(mine),
+                iterations=sum(int(r["iterations"] or 0) for r in mine),
+                events=[e for e in last.get("events", []) if int(e["step"]) <= last_step])
+    return [*sessions[:-1], last]
 
 
 def _write_solve_json(cdir, report: SolveReport, profile: Profile,

@@ -114,6 +114,22 @@ def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
     for col in ("step", "stage", "n", "z", "torque", "tension", "energy", "alpha"):
         np.testing.assert_allclose(got[col], ref[col], rtol=1e-10, atol=1e-12 * np.nanmax(
             np.abs(ref[col])) + 1e-300, err_msg=col)
+    # the killed sessions are in solve.json too (written at each checkpoint, closed by
+    # the resume), and the totals count every kept state once. A kill between a
+    # checkpoint and its solve.json can leave a session out; its states then count
+    # in the session before it, so the totals stay exact.
+    import json
+
+    run = json.loads((case / "results" / "solve.json").read_text())
+    sessions = run["sessions"]
+    assert 2 <= len(sessions) <= kills + 1
+    assert all(sess["stopped"] == "killed" for sess in sessions[:-1])
+    assert sessions[-1]["completed"] and sessions[-1]["stopped"] == ""
+    assert run["steps"] == sum(sess["steps"] for sess in sessions) == n_ref
+    assert run["iterations"] == sum(sess["iterations"] for sess in sessions) \
+        == int(got["iterations"].sum())
+    assert all(sess["wall_time"] > 0 and sess["time"]["tangent"]["calls"] > 0
+               for sess in sessions)
 
 
 def test_sigterm_stops_the_solve_like_ctrl_c(tmp_path):
