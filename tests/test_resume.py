@@ -122,9 +122,13 @@ def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
 
     run = json.loads((case / "results" / "solve.json").read_text())
     sessions = run["sessions"]
-    assert 2 <= len(sessions) <= kills + 1
-    assert all(sess["stopped"] == "killed" for sess in sessions[:-1])
-    assert sessions[-1]["completed"] and sessions[-1]["stopped"] == ""
+    status = [sess["stopped"] for sess in sessions]
+    assert 2 <= len(sessions) <= kills + 2, status
+    # a process the loop meant to kill may have finished first (its last steps are
+    # short): that session completed, and the last resume adds one of no steps
+    assert "killed" in status[:-1] and set(status[:-1]) <= {"killed", ""}, status
+    assert all(sess["completed"] for sess in sessions if sess["stopped"] == ""), status
+    assert sessions[-1]["completed"] and status[-1] == ""
     assert run["steps"] == sum(sess["steps"] for sess in sessions) == n_ref
     assert run["iterations"] == sum(sess["iterations"] for sess in sessions) \
         == int(got["iterations"].sum())
