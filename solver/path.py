@@ -214,15 +214,20 @@ class DescentStore:
     (N·mm) — an implementation decides how often to write; ``load(step, n, z, n_dofs)``
     returns the iterate saved for that snap or None; ``clear()`` forgets it once the snap
     is over; ``note(label, energy)`` hears of a descent iterate that is not saved (a
-    softer stage's, labelled by it: solver.stability._descend), for progress only. The
-    in-memory default below serves the tests."""
+    softer stage's, labelled by it: solver.stability._descend), for progress only;
+    ``save_stage(step, n, z, it)`` / ``load_stage(...)`` keep a softer stage's iterate
+    (solver.stability.StageIterate) so that a chain resumes inside its stage. The
+    latest of the two kinds is the snap's progress. The in-memory default below serves
+    the tests."""
 
     def __init__(self) -> None:
         self._saved: tuple[int, float, float, np.ndarray] | None = None
+        self._stage = None
 
     def save(self, step: int, n: float, z: float, x: np.ndarray,
              energy: float = math.nan) -> None:
         self._saved = (int(step), float(n), float(z), np.array(x, dtype=float, copy=True))
+        self._stage = None
 
     def load(self, step: int, n: float, z: float, n_dofs: int) -> np.ndarray | None:
         if self._saved is None:
@@ -235,9 +240,25 @@ class DescentStore:
 
     def clear(self) -> None:
         self._saved = None
+        self._stage = None
 
     def note(self, label: str, energy: float = math.nan) -> None:
         pass
+
+    # a softer stage's iterate (solver.stability.StageIterate): the latest progress of
+    # a snap is either it or a saved iterate, whichever came last
+    def save_stage(self, step: int, n: float, z: float, it) -> None:
+        self._saved = None
+        self._stage = (int(step), float(n), float(z),
+                       replace(it, x=np.array(it.x, dtype=float), y=np.array(it.y, dtype=float)))
+
+    def load_stage(self, step: int, n: float, z: float, n_dofs: int):
+        saved = getattr(self, "_stage", None)
+        if saved is None or self._saved is not None:
+            return None
+        s, n_s, z_s, it = saved
+        same = s == step and abs(n_s - n) <= 1e-3 and abs(z_s - z) <= 1e-3
+        return it if same and it.x.shape == (n_dofs,) else None
 
 
 @dataclass(frozen=True)
@@ -771,12 +792,20 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     saved = None if store is None else store.load(state.step, n_new, z_new, model.n_dofs)
     if saved is not None:
         saved = set_clamps(model, saved, n_new, z_new)
+    in_stage = None if store is None or saved is not None else store.load_stage(
+        state.step, n_new, z_new, model.n_dofs)
+    if in_stage is not None:
+        in_stage = replace(in_stage, x=set_clamps(model, in_stage.x, n_new, z_new),
+                           y=set_clamps(model, in_stage.y, n_new, z_new))
     outcome = snap_to_stable(
         model, x_from, mode, lin_from.min_eigenvalue, blocks, controls.newton, amplitude,
         linear_solver, start=saved,
         on_accept=None if store is None else (
             lambda x, e: store.save(state.step, n_new, z_new, x, e)),
-        on_progress=None if store is None else store.note)
+        on_progress=None if store is None else store.note,
+        on_stage=None if store is None else (
+            lambda it: store.save_stage(state.step, n_new, z_new, it)),
+        resume_stage=in_stage)
     if outcome is None:
         # the store keeps the descent's last iterate: a run stopped here (the descent's
         # budget spent) resumes it with a new budget

@@ -170,7 +170,8 @@ def load_or_build_mesh(case: Case, cdir, say: Callable[[str], None]):
 
 class DescentFile(DescentStore):
     """The descent store of a solve: results/descent.npz (x, the stable state's step, n,
-    z), replaced atomically at most every ``interval`` seconds (a save costs one npz
+    z; for a softer stage's iterate also y, first and stage), replaced atomically at
+    most every ``interval`` seconds (a save costs one npz
     write of the dof vector; the descent's iterations take 0.3–8 s each).
     ``on_iterate(k, energy, label)``, if given, hears of every accepted iterate or
     relaxation minimum (the k-th of this snap, label "descent") and of every noted one
@@ -190,20 +191,44 @@ class DescentFile(DescentStore):
         self.iterates += 1
         if self.on_iterate is not None:
             self.on_iterate(self.iterates, float(energy), "descent")
+        self._write({"x": x, "step": int(step), "n": float(n), "z": float(z)})
+
+    def save_stage(self, step, n, z, it):
+        # a softer stage's iterate, with its chain's start: two dof vectors
+        self._write({"x": it.x, "y": it.y, "first": int(it.first), "stage": int(it.stage),
+                     "step": int(step), "n": float(n), "z": float(z)})
+
+    def _write(self, arrays):
         now = time.monotonic()
         if now - self._last < self.interval:
             return
         self._last = now
-        write_checkpoint(self.path, {"x": x, "step": int(step), "n": float(n), "z": float(z)})
+        write_checkpoint(self.path, arrays)
 
-    def load(self, step, n, z, n_dofs):
+    def _read(self):
         self._last = time.monotonic()  # the interval counts from the descent's start
         if not self.path.exists():
             return None
-        d = read_checkpoint(self.path)
+        return read_checkpoint(self.path)
+
+    def load(self, step, n, z, n_dofs):
+        d = self._read()
+        if d is None or "stage" in d:
+            return None
         self._saved = (int(d["step"]), float(d["n"]), float(d["z"]),
                        np.asarray(d["x"], dtype=float))
         return super().load(step, n, z, n_dofs)
+
+    def load_stage(self, step, n, z, n_dofs):
+        from solver.stability import StageIterate
+
+        d = self._read()
+        if d is None or "stage" not in d:
+            return None
+        it = StageIterate(int(d["first"]), int(d["stage"]), np.asarray(d["x"], dtype=float),
+                          np.asarray(d["y"], dtype=float))
+        super().save_stage(int(d["step"]), float(d["n"]), float(d["z"]), it)
+        return super().load_stage(step, n, z, n_dofs)
 
     def note(self, label, energy=float("nan")):
         label = label or "descent"

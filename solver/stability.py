@@ -166,6 +166,20 @@ def classify_event(perversions_before: int, perversions_after: int) -> str:
 
 
 @dataclass
+class StageIterate:
+    """An accepted iterate of a softer stage's descent (:func:`_descend`), enough to
+    resume the chain there: ``first`` the chain's softest stage and ``stage`` this
+    iterate's (indices into the model's ``volumetric_continuation()``), ``x`` its dofs,
+    ``y`` the chain's start (the true energy the chain must end below is E(y), and the
+    retries without the softest stage start from it)."""
+
+    first: int
+    stage: int
+    x: np.ndarray
+    y: np.ndarray
+
+
+@dataclass
 class SnapOutcome:
     """A stable equilibrium reached by descent from an unstable (or vanished) state.
 
@@ -248,7 +262,8 @@ def _relax_along_mode(model, x0, mode, sign, blocks, controls, linear_solver, am
 
 
 def _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
-             on_progress=None) -> NewtonResult:
+             on_progress=None, on_stage=None,
+             resume: StageIterate | None = None) -> NewtonResult:
     """minimize_energy from y, first through the model's softer stages when it has them
     (the optional ``volumetric_continuation()``, e.g. FERod's): a chain of descents, each
     from the minimum of the one before, ending on the model itself; the iterations of
@@ -266,9 +281,16 @@ def _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
     of the model's own descents that lie below E(y) (a resumed snap starts from them);
     ``on_progress(label, E)`` hears of every other accepted iterate, a stage's (label:
     the stage's ``label``, else "stage i/k") or the model's above E(y) (label ""), for
-    a progress display only: a stage of fig3's injection ran ~45 min."""
+    a progress display only: a stage of fig3's injection ran ~45 min. ``on_stage``
+    receives each of a stage's accepted iterates as a :class:`StageIterate`, and
+    ``resume`` (one of those) continues the chain from it: its stage from its x, then
+    the rest of the chain, the same tests and retries from its y (a stage of
+    fig2-z088's injection on the default mesh ran past 460 iterates, longer than a
+    session could keep)."""
     stages = getattr(model, "volumetric_continuation", None)
     stages = stages() if stages is not None else []
+    if resume is not None:
+        y = resume.y
     e_y = float(model.energy(y))
     noise = 1e-10 * abs(e_y)
 
@@ -278,16 +300,27 @@ def _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
         elif on_progress is not None:
             on_progress("", e)
 
-    def shown(i):
+    def shown(first, i):
         label = getattr(stages[i], "label", None) or f"stage {i + 1}/{len(stages)}"
-        return None if on_progress is None else (lambda x, e: on_progress(label, e))
+
+        def accepted(x, e):
+            if on_progress is not None:
+                on_progress(label, e)
+            if on_stage is not None:
+                on_stage(StageIterate(first, i, x, y))
+
+        return accepted
 
     spent = 0
-    for first in range(len(stages)):
-        x, stage_shift = y, shift
-        for i in range(first, len(stages)):
+    resumed = resume is not None and resume.first < len(stages)
+    for first in range(resume.first if resumed else 0, len(stages)):
+        x, stage_shift, start = y, shift, first
+        if resumed and first == resume.first:
+            # an accepted iterate of that stage, past the saddle: no shift
+            x, stage_shift, start = resume.x, 0.0, min(resume.stage, len(stages) - 1)
+        for i in range(start, len(stages)):
             soft = minimize_energy(stages[i], x, controls, linear_solver, blocks,
-                                   shift=stage_shift, on_accept=shown(i))
+                                   shift=stage_shift, on_accept=shown(first, i))
             spent += soft.iterations
             if not soft.converged:
                 break
@@ -319,6 +352,8 @@ def snap_to_stable(
     start: np.ndarray | None = None,
     on_accept=None,
     on_progress=None,
+    on_stage=None,
+    resume_stage: StageIterate | None = None,
 ) -> SnapOutcome | None:
     """Descend from the unstable or critical state ``x`` to a stable equilibrium.
 
@@ -348,7 +383,10 @@ def snap_to_stable(
     injection the relaxation took ~65 min over two rounds before the descent began).
     The probes of the two sides are not reported: a resumed snap must not start on the
     side that was not taken. ``on_progress(label, E)`` hears of the descents' other
-    iterates (the softer stages', see :func:`_descend`), for a progress display only.
+    iterates (the softer stages', see :func:`_descend`), for a progress display only;
+    ``on_stage`` receives the softer stages' iterates as StageIterates (to save progress
+    inside a chain), and ``resume_stage`` (one of them, the clamps of x set) makes the
+    first round continue that chain instead of starting from 1.
     Returns None when no stable equilibrium was found.
     """
     total = 0
@@ -360,7 +398,10 @@ def snap_to_stable(
         e0 = float(model.energy(x_cur))
         starts = []
         noise = 1e-10 * abs(e0)
-        if rounds == 1 and start is not None:
+        resume = resume_stage if rounds == 1 else None
+        if resume is not None:
+            starts.append((math.nan, 1, resume.y))
+        elif rounds == 1 and start is not None:
             e_start = float(model.energy(start))
             if e_start < e0 - noise:
                 starts.append((e_start, 1, np.array(start, dtype=float, copy=True)))
@@ -389,7 +430,7 @@ def snap_to_stable(
         best = None
         for _e, sign, y in starts:
             res = _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
-                           on_progress)
+                           on_progress, on_stage, resume)
             total += res.iterations
             if res.converged and (best is None or res.energy < best[1].energy - noise):
                 best = (sign, res)

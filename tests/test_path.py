@@ -998,6 +998,52 @@ def test_the_snap_descends_through_the_softer_stages_to_the_same_minimum():
     assert wrong > direct
 
 
+def test_a_snap_interrupted_inside_a_softer_stage_resumes_there():
+    """The ring's staged snap stopped at its 3rd iterate of the stage k = 1e2 and
+    resumed from that StageIterate: the same minimum as the uninterrupted snap (1e-9),
+    in fewer factorisations than the whole chain again. Resumed instead from the last
+    iterate of the stage k = 1e3, fewer still. Before this, an interrupted stage's
+    progress was lost: the snap restarted its chain from the start."""
+    from solver.stability import StageIterate, snap_to_stable
+
+    class Stop(Exception):
+        pass
+
+    ring = StiffRing(stages=(1e2, 1e3))
+    start = np.array([math.sin(1e-3), math.cos(1e-3), 0.0])
+    bottom = np.array([0.0, -1.0 - 1.0 / 1e4, 0.0])
+    blocks = FreeBlocks(ring.n_dofs, ring.clamped)
+
+    def snap(**kw):
+        return snap_to_stable(ring, start, None, math.nan, blocks,
+                              NewtonControls(tolerance=1e-10), 1e-3, "superlu", **kw)
+
+    seen: list[StageIterate] = []
+    full = snap(on_stage=seen.append)
+    assert full is not None and np.max(np.abs(full.x - bottom)) < 1e-9
+    assert [it.stage for it in seen] == sorted(it.stage for it in seen)
+    assert {it.stage for it in seen} == {0, 1} and all(it.first == 0 for it in seen)
+    assert all(np.array_equal(it.y, seen[0].y) for it in seen)
+
+    kept = []
+
+    def stop_at_third(it):
+        kept.append(it)
+        if len(kept) == 3:
+            raise Stop
+
+    with pytest.raises(Stop):
+        snap(on_stage=stop_at_third)
+    assert kept[-1].stage == 0
+    resumed = snap(resume_stage=kept[-1])
+    assert resumed is not None and resumed.linearisation.stable
+    assert np.max(np.abs(resumed.x - bottom)) < 1e-9
+    assert resumed.iterations < full.iterations
+    later = snap(resume_stage=[it for it in seen if it.stage == 1][-1])
+    assert np.max(np.abs(later.x - bottom)) < 1e-9
+    assert later.iterations < resumed.iterations
+
+
 def test_the_softer_stages_iterates_reach_the_progress_callback_and_never_the_store():
     """A stage's iterates lie above E(y) on the true model (its volumes are a softer
     rod's), so a resumed snap must not start from them: they go to ``on_progress`` with

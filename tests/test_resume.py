@@ -248,6 +248,25 @@ def test_descent_file_saves_at_most_once_per_interval_and_is_removed_after_the_s
     assert np.array_equal(DescentFile(path).load(7, 1.25, 30.0, 6), x)
     again.clear()
     assert not path.exists() and again.load(7, 1.25, 30.0, 6) is None
+    # a softer stage's iterate is kept with its chain's start and stage; it and a
+    # rod iterate supersede each other, the latest is the snap's progress
+    from solver.stability import StageIterate
+
+    staged = DescentFile(path, interval=0.0)
+    staged.save(7, 1.25, 30.0, x)
+    staged.save_stage(7, 1.25, 30.0, StageIterate(0, 1, x + 2.0, x + 3.0))
+    back = DescentFile(path)
+    assert back.load(7, 1.25, 30.0, 6) is None
+    it = back.load_stage(7, 1.25, 30.0, 6)
+    assert (it.first, it.stage) == (0, 1)
+    assert np.array_equal(it.x, x + 2.0) and np.array_equal(it.y, x + 3.0)
+    assert back.load_stage(8, 1.25, 30.0, 6) is None
+    assert DescentFile(path).load_stage(7, 1.25, 30.0, 5) is None
+    staged.save(7, 1.25, 30.0, x + 4.0)
+    assert DescentFile(path).load_stage(7, 1.25, 30.0, 6) is None
+    assert np.array_equal(DescentFile(path).load(7, 1.25, 30.0, 6), x + 4.0)
+    staged.clear()
+    assert not path.exists()
     # every iterate reaches on_iterate (the progress bar), numbered within the snap; a
     # noted one (a softer stage's) is numbered within its stage and never written
     heard = []
