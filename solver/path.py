@@ -233,10 +233,8 @@ class DescentStore:
         if self._saved is None:
             return None
         s, n_s, z_s, x = self._saved
-        # the resumed follower re-locates the critical point from the same stable state:
-        # the same bracket to round-off, but accept any (n, z) within it (1e-3 turn/mm)
-        same = s == step and abs(n_s - n) <= 1e-3 and abs(z_s - z) <= 1e-3
-        return x.copy() if same and x.shape == (n_dofs,) else None
+        return x.copy() if _same_snap(s, n_s, z_s, step, n, z) and x.shape == (n_dofs,) \
+            else None
 
     def clear(self) -> None:
         self._saved = None
@@ -253,12 +251,19 @@ class DescentStore:
                        replace(it, x=np.array(it.x, dtype=float), y=np.array(it.y, dtype=float)))
 
     def load_stage(self, step: int, n: float, z: float, n_dofs: int):
-        saved = getattr(self, "_stage", None)
-        if saved is None or self._saved is not None:
+        if self._stage is None or self._saved is not None:
             return None
-        s, n_s, z_s, it = saved
-        same = s == step and abs(n_s - n) <= 1e-3 and abs(z_s - z) <= 1e-3
-        return it if same and it.x.shape == (n_dofs,) else None
+        s, n_s, z_s, it = self._stage
+        return it if _same_snap(s, n_s, z_s, step, n, z) and it.x.shape == (n_dofs,) \
+            else None
+
+
+def _same_snap(step_saved, n_saved, z_saved, step, n, z) -> bool:
+    """Does progress saved for the snap after state ``step_saved`` at (n, z) belong to
+    this one? The resumed follower re-locates the critical point from the same stable
+    state: the same bracket to round-off, but any (n, z) within it is accepted (1e-3
+    turn/mm)."""
+    return step_saved == step and abs(n_saved - n) <= 1e-3 and abs(z_saved - z) <= 1e-3
 
 
 @dataclass(frozen=True)
