@@ -6,6 +6,7 @@ mesh/tube.py: r(θ) = (R cos θ, χ R sin θ, c θ), tangent r'/|r'|. Meshes are
 """
 
 import math
+from pathlib import Path
 
 import gmsh
 import numpy as np
@@ -353,3 +354,28 @@ def test_msh_opens_in_gmsh_with_positive_jacobians_and_outward_faces(tmp_path, s
         else:
             direction = helix_tangent(RIGHT, s) * (1 if group == "top" else -1)
         assert np.all(np.einsum("ij,ij->i", normal, direction) > 0), group
+
+
+def test_a_python_signal_handler_survives_gmsh():
+    """gmshInitialize resets SIGTERM to its default action at the C level while Python
+    still reports its handler: ``kill`` then ended a resumed solve at once (status 143,
+    no solve.json) until the next record reinstalled the handler. In a fresh process
+    (gmsh started by gmsh_model, as in a solve), a SIGTERM sent inside and after the
+    block must reach the Python handler both times."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, signal\n"
+        "from mesh.gmsh_session import gmsh_model\n"
+        "got = []\n"
+        "signal.signal(signal.SIGTERM, lambda s, f: got.append(s))\n"
+        "with gmsh_model():\n"
+        "    os.kill(os.getpid(), signal.SIGTERM)\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "print(len(got))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 0 and proc.stdout.split() == ["2"], (proc.returncode,
+                                                                   proc.stderr)
