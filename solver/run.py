@@ -176,13 +176,16 @@ class DescentFile(DescentStore):
     ``on_iterate(k, energy, label)``, if given, hears of every accepted iterate or
     relaxation minimum (the k-th of this snap, label "descent") and of every noted one
     (a softer stage's: the k-th of that stage, its label): the progress bar shows it,
-    since a snap can run for many minutes."""
+    since a snap can run for many minutes. ``on_write()``, if given, is called after
+    each write of the file (solve_case records its session in solve.json there, so that
+    a process killed in a snap leaves its time: one snap of fig2-z088 ran ~2 h)."""
 
     def __init__(self, path: str | Path, interval: float = 60.0,
-                 on_iterate: Callable[[int, float, str], None] | None = None):
+                 on_iterate: Callable[[int, float, str], None] | None = None,
+                 on_write: Callable[[], None] | None = None):
         super().__init__()
         self.path, self.interval = Path(path), float(interval)
-        self.on_iterate = on_iterate
+        self.on_iterate, self.on_write = on_iterate, on_write
         self.iterates = 0
         self._noted = ("", 0)
         self._last = time.monotonic()
@@ -204,6 +207,8 @@ class DescentFile(DescentStore):
             return
         self._last = now
         write_checkpoint(self.path, arrays)
+        if self.on_write is not None:
+            self.on_write()
 
     def _read(self):
         self._last = time.monotonic()  # the interval counts from the descent's start
@@ -336,11 +341,14 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
             frames.write(record, chir)
         if record.step % case.output.checkpoint_every == 0 or record.event:
             write_checkpoint(cdir.checkpoint, record_to_arrays(record, rows, frames.count))
-            # this session so far, so that a killed process (SIGKILL, a lost machine)
-            # leaves its figures up to this checkpoint (_close_killed_session)
-            report.wall_time = time.monotonic() - t0
-            report.stopped = "running"
-            _write_solve_json(cdir, report, profile, earlier)
+            running()
+
+    def running() -> None:
+        # this session so far, so that a killed process (SIGKILL, a lost machine)
+        # leaves its figures up to this checkpoint or snap progress (_close_killed_session)
+        report.wall_time = time.monotonic() - t0
+        report.stopped = "running"
+        _write_solve_json(cdir, report, profile, earlier)
 
     def fraction(record: StepRecord) -> float:
         stage = min(record.stage, len(seg_len) - 1)
@@ -368,7 +376,8 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
                              stability=case.solver.stability, progress=progress,
                              keep_states=False,
                              descent_store=DescentFile(cdir.results / "descent.npz",
-                                                       on_iterate=snapping))
+                                                       on_iterate=snapping,
+                                                       on_write=running))
         report.completed = result.completed
     except KeyboardInterrupt:
         bar.close()

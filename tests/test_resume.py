@@ -233,12 +233,13 @@ def test_descent_file_saves_at_most_once_per_interval_and_is_removed_after_the_s
     from solver.run import DescentFile
 
     path = tmp_path / "descent.npz"
-    store = DescentFile(path, interval=0.0)
+    written = []  # on_write hears of each write, after it (solve.json is rewritten there)
+    store = DescentFile(path, interval=0.0, on_write=lambda: written.append(path.exists()))
     x = np.arange(6.0)
     store.save(7, 1.25, 30.0, x)
-    assert path.exists()
+    assert path.exists() and written == [True]
     # a new store (a resumed run) reads it back for the same snap only
-    again = DescentFile(path, interval=3600.0)
+    again = DescentFile(path, interval=3600.0, on_write=lambda: written.append("again"))
     assert np.array_equal(again.load(7, 1.25 + 1e-6, 30.0, 6), x)
     assert again.load(8, 1.25, 30.0, 6) is None  # another stable state: another snap
     assert again.load(7, 1.3, 30.0, 6) is None  # another winding
@@ -246,6 +247,7 @@ def test_descent_file_saves_at_most_once_per_interval_and_is_removed_after_the_s
     # within the interval nothing is written
     again.save(7, 1.25, 30.0, x + 1.0)
     assert np.array_equal(DescentFile(path).load(7, 1.25, 30.0, 6), x)
+    assert written == [True]
     again.clear()
     assert not path.exists() and again.load(7, 1.25, 30.0, 6) is None
     # a softer stage's iterate is kept with its chain's start and stage; it and a
