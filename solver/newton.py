@@ -71,6 +71,8 @@ class NewtonControls:
                       with each factorisation (see _chord_steps); 0: one per step.
     retract           move by the model's ``retract(x, dx)`` when it has one (the FE
                       rod's exact section rotations, solver/model.py), else by x + dx.
+    extrapolate       :func:`minimize_energy` doubles a well-predicted step while the
+                      energy keeps falling along it (energy evaluations only).
     stall_iterations  :func:`newton_solve` gives up ('diverging') after this many
                       iterations in a row that did not halve the residual, while it is
                       > 1e4× the tolerance; 0 never. For a path follower, whose cut step
@@ -87,6 +89,7 @@ class NewtonControls:
     stall_iterations: int = 0
     chord_steps: int = 4
     retract: bool = True
+    extrapolate: bool = True
 
 
 @dataclass
@@ -451,11 +454,14 @@ def minimize_energy(
                     gy = np.asarray(model.gradient(y), dtype=float)
                     if np.all(np.isfinite(gy)) and np.linalg.norm(gy[f]) < r:
                         accepted, rho = True, 1.0
-            if accepted and (curvature < 0 or rho > 0.75):
+            if controls.extrapolate and accepted and (curvature < 0 or rho > 0.75):
                 # negative curvature along p, or a model that predicted the decrease well:
                 # the energy may keep falling beyond the step, so extrapolate along it
                 # (energy evaluations only; measured to save factorisations in the long
-                # soft valleys of the clamped helix).
+                # soft valleys of the clamped helix when the path follower was written.
+                # A snap's descent does without since 2026-12-13: the doubled steps left
+                # its valleys and the trust region shrank after each, PathControls.
+                # snap_extrapolate).
                 alpha = 1.0
                 while alpha < 1024.0:
                     y2 = _moved(model, x, f, 2.0 * alpha * p, controls)

@@ -122,6 +122,13 @@ class PathControls:
     soft_mode_split                     from a state with a soft mode, try the split
                                         corrector (solver.newton.soft_mode_solve)
                                         before the descent (see _correct).
+    snap_extrapolate                    a snap's energy descent doubles its
+                                        well-predicted steps while the energy falls
+                                        (NewtonControls.extrapolate; the path's own
+                                        descents keep ``newton``'s). Off: the doubled
+                                        steps overshot the valleys of a snap and the
+                                        trust region shrank after each (measured by
+                                        benchmarks/snap_descent.py, README).
     newton                              nonlinear solver settings.
     """
 
@@ -143,6 +150,7 @@ class PathControls:
     segment_max_steps: tuple = ()
     descent_corrector: int = 30
     soft_mode_split: bool = True
+    snap_extrapolate: bool = False
     newton: NewtonControls = field(
         default_factory=lambda: NewtonControls(stall_iterations=STALL_ITERATIONS))
 
@@ -803,7 +811,8 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         in_stage = replace(in_stage, x=set_clamps(model, in_stage.x, n_new, z_new),
                            y=set_clamps(model, in_stage.y, n_new, z_new))
     outcome = snap_to_stable(
-        model, x_from, mode, lin_from.min_eigenvalue, blocks, controls.newton, amplitude,
+        model, x_from, mode, lin_from.min_eigenvalue, blocks,
+        replace(controls.newton, extrapolate=controls.snap_extrapolate), amplitude,
         linear_solver, start=saved,
         on_accept=None if store is None else (
             lambda x, e: store.save(state.step, n_new, z_new, x, e)),

@@ -906,6 +906,33 @@ def test_a_failed_snap_leaves_its_last_iterate_in_the_store(monkeypatch):
     assert store.load(step, n, z, m.n_dofs) is not None
 
 
+@pytest.mark.parametrize("snap_extrapolate", [False, True])
+def test_the_snap_descent_extrapolates_only_when_asked(monkeypatch, snap_extrapolate):
+    """PathControls.snap_extrapolate reaches the snap's descent (snap_to_stable's
+    controls) and nothing else: the path's own solves keep ``newton``'s setting. Either
+    way the truss snaps to its far branch, exact to 1e-6 (as in the test above)."""
+    import dataclasses
+
+    import solver.path as path_module
+
+    seen = []
+    real = path_module.snap_to_stable
+
+    def spy(model, x, mode, lam, blocks, controls, *args, **kw):
+        seen.append(controls.extrapolate)
+        return real(model, x, mode, lam, blocks, controls, *args, **kw)
+
+    monkeypatch.setattr(path_module, "snap_to_stable", spy)
+    m = Truss()
+    _, wc, _, far, _ = truss_exact(m)
+    controls = dataclasses.replace(TRUSS_CONTROLS, snap_extrapolate=snap_extrapolate)
+    assert controls.newton.extrapolate  # the path's descents extrapolate by default
+    result, recs = _run(m, [(0.0, m.h), (0.0, -1.5 * m.h)], controls)
+    assert result.completed and seen == [snap_extrapolate]
+    ev = result.events[0]
+    assert abs(ev.x[1] - far(ev.z)) < 1e-6 and ev.event_info["kind"] == "fold"
+
+
 def test_a_release_within_the_works_uncertainty_is_no_snap():
     """_no_jump: a descent that found the same branch again near a fold 'releases' the
     trapezoidal work's error. Figures of the 3D fig3 rod past its absorption (E = 10.66
