@@ -392,6 +392,10 @@ class _State:
     step: int
     x_previous: np.ndarray | None = None  # the state before, on the same stage
     arc_previous: float = math.nan
+    # the regular, cut-free step that reached this state on its stage: its length and
+    # Newton iterations (NaN, 0 otherwise), what _next_step compares the next one with
+    last_step: float = math.nan
+    last_iterations: int = 0
 
 
 class _Segments:
@@ -500,6 +504,12 @@ def follow_path(
                        None if start.x_previous is None else np.array(start.x_previous,
                                                                       dtype=float),
                        float(start.arc_previous))
+        # the step that reached the record, for _next_step (a regular one: same stage,
+        # no cut, no event; a record of an older run without them counts as none)
+        if (start.x_previous is not None and int(start.cuts) == 0 and not start.event
+                and float(start.step_size) > 0):
+            state.last_step = float(start.step_size)
+            state.last_iterations = int(start.iterations)
 
     while state.stage < len(segments):
         remaining = segments.lengths[state.stage] - state.arc
@@ -614,14 +624,15 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         elif res.converged:
             lin_new = lin_at(res.x)
             if not stability or lin_new.stable:
-                base = state.h if cuts == 0 else step_len
-                fast = cuts == 0 and res.iterations <= controls.fast_iterations
-                h_next = (min(base * controls.growth, controls.max_step_on(stage)) if fast
-                          else base)
                 same = state.stage == stage and state.arc < arc_new
+                h_next = _next_step(state, step_len, newton_iterations, cuts, same,
+                                    controls, controls.max_step_on(stage))
+                regular = cuts == 0 and same
                 new = _State(res.x, res.gradient, res.energy, lin_new, stage, arc_new, n_new,
                              z_new, max(h_next, controls.min_step), state.step + 1,
-                             state.x if same else None, state.arc if same else math.nan)
+                             state.x if same else None, state.arc if same else math.nan,
+                             step_len if regular else math.nan,
+                             newton_iterations if regular else 0)
                 deliver(_record(model, new, res.iterations, step_len, cuts, "", None))
                 return new
             failure = "unstable"
@@ -664,6 +675,40 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                 f"below min_step = {controls.min_step:.3g}; the last converged state "
                 f"(step {state.step}) is n = {state.n:.8g}, z = {state.z:.8g} mm",
                 n_new, z_new, stage, result)
+
+
+def _next_step(state: _State, step_len: float, iterations: int, cuts: int, same: bool,
+               controls: PathControls, cap: float) -> float:
+    """The next step's size after an accepted one of length ``step_len`` from ``state``
+    that took ``iterations`` Newton iterations after ``cuts`` cuts.
+
+    After a cut: the step that converged. A fast step (≤ fast_iterations): ×growth.
+    Otherwise the cost per unit of path, iterations/length, decides, against the
+    regular step before (state.last_step, on the same stage, no cut):
+    - this step was the longer one: ×growth again if it cost less per unit of path,
+      else back to the length before;
+    - it was as long: ×growth (a probe) if it took no more iterations;
+    - else the same length.
+    Why not the fast rule alone: on the nearly incompressible rod Newton's iterations
+    have a floor of 5–8 whatever the step (the corrector's work on the stiff volumetric
+    modes and, from a soft state, on the split-off mode), and a step cut near a critical
+    point never grew again. Measured on the default-mesh fig2-z093 run past its
+    absorption: 0.002-turn steps at 7 iterations each, the same count as the
+    0.018–0.027-turn steps of its plateau, which would have been ~3 000 steps to −n0."""
+    if cuts:
+        return step_len
+    if iterations <= controls.fast_iterations:
+        return min(state.h * controls.growth, cap)
+    h_prev, n_prev = state.last_step, state.last_iterations
+    if not same or not math.isfinite(h_prev) or n_prev <= 0:
+        return state.h
+    if step_len > h_prev * (1.0 + 1e-9):
+        if iterations / step_len < n_prev / h_prev:
+            return min(state.h * controls.growth, cap)
+        return h_prev
+    if step_len >= h_prev * (1.0 - 1e-9) and iterations <= n_prev:
+        return min(state.h * controls.growth, cap)
+    return state.h
 
 
 #: a state whose lowest eigenvalue is below this fraction of the next has a soft mode

@@ -396,7 +396,9 @@ def test_failing_newton_cuts_and_fast_newton_grows():
     seg_len = [0.95, 2.0]  # normalised: |Δz|/10, |Δn|/1
     cut = [r for r in recs[1:] if r.cuts > 0]
     grown = [r for r in recs[1:] if r.cuts == 0 and r.iterations <= 2]
-    assert len(cut) >= 2 and len(grown) >= 4
+    # (a slow step after a grown one goes back to the length before, which spares
+    # most of the failures a kept long step met: 1 cut here, 2 before that rule)
+    assert len(cut) >= 1 and len(grown) >= 4
     for prev, r in zip(recs, recs[1:], strict=False):
         landing = r.arc == seg_len[r.stage]
         assert r.iterations <= 3
@@ -404,11 +406,50 @@ def test_failing_newton_cuts_and_fast_newton_grows():
             assert r.step_size == prev.next_step * 0.5**r.cuts
         if r.cuts:  # no growth right after a cut
             assert r.next_step == r.step_size
-        elif r.iterations <= 2:
-            assert r.next_step == min(prev.next_step * 1.5, 0.4)
         else:
-            assert r.next_step == prev.next_step
+            assert r.next_step == _expected_next_step(prev, r, 2, 1.5, 0.4)
     assert max(r.step_size for r in recs) == 0.4
+
+
+def _expected_next_step(prev, r, fast, growth, cap):
+    """The step control's rule restated on two consecutive cut-free records: grow
+    after a fast step; after a slow one compare the cost per unit of path with the
+    regular step before (same stage, no cut, no event)."""
+    grown = min(prev.next_step * growth, cap)
+    if r.iterations <= fast:
+        return grown
+    regular = (prev.cuts == 0 and not prev.event and prev.x_previous is not None
+               and prev.stage == r.stage and prev.step_size > 0)
+    if not regular or r.stage != prev.stage:
+        return prev.next_step
+    if r.step_size > prev.step_size:
+        cheaper = r.iterations / r.step_size < prev.iterations / prev.step_size
+        return grown if cheaper else prev.step_size
+    if r.step_size == prev.step_size and r.iterations <= prev.iterations:
+        return grown
+    return prev.next_step
+
+
+def test_steps_grow_where_newton_has_a_floor_of_iterations():
+    """A Newton that takes about as many iterations for any step (here: no step is
+    'fast', fast_iterations = 0) must not keep the first step to the end: the steps
+    grow while a longer step costs fewer iterations per unit of path, and every
+    decision follows the rule (_expected_next_step). Without the cost comparison the
+    path would take 0.95/0.002 + 2/0.002 ≈ 1 500 steps at the initial step."""
+    m = Chain(m=6, length=10.0, k=[1, 3, 1, 2, 5, 1], c=[1, 0.5, 2, 1, 1, 0.3])
+    controls = PathControls(initial_step=0.002, min_step=1e-4, max_step=0.2, growth=1.5,
+                            cut=0.5, fast_iterations=0, z_scale=10.0, predictor="linear",
+                            descent_corrector=0)
+    path = [(1.0, 10.0), (1.0, 0.5), (3.0, 0.5)]
+    result, recs = _run(m, path, controls)
+    assert result.completed
+    assert len(recs) < 150
+    assert max(r.step_size for r in recs) > 20 * controls.initial_step
+    for prev, r in zip(recs, recs[1:], strict=False):
+        if r.cuts:
+            assert r.next_step == r.step_size
+        else:
+            assert r.next_step == _expected_next_step(prev, r, 0, 1.5, 0.2)
 
 
 def test_waypoints_are_hit_exactly():
