@@ -29,7 +29,7 @@ import numpy as np
 
 from postprocess import plots
 from postprocess.contact import contact_warnings, format_contact
-from postprocess.summary import case_summary, write_summary
+from postprocess.summary import FLICKER_WINDOW, case_summary, write_summary
 from postprocess.tables import read_optional
 
 __all__ = ["postprocess_case", "fe_centerlines", "frame_centerline", "write_contact_csv",
@@ -239,6 +239,9 @@ def _comparison_rows(summary: dict) -> list[list]:
         ("perversion's largest step back (s/L; 0: monotonic)",
          ("perversion_travel", "backtrack")),
         ("injections / absorptions / other snaps", ("events",)),
+        (f"continuous injection–absorption pairs within {FLICKER_WINDOW:g} turn, not "
+         "counted above (a perversion at one coil from a clamp, counted or not)",
+         ("flickers",)),
         ("energy balance between snaps: largest |ΔE − ∫(2πM dn + T dz)| (N·mm)",
          ("energy_balance", "max_error")),
         ("the same relative to Σ|work| of its stretch", ("energy_balance", "relative")),

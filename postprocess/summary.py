@@ -37,6 +37,7 @@ import numpy as np
 
 __all__ = [
     "energy_balance",
+    "settled_events",
     "eq6_plateau_torque",
     "torque_oscillation",
     "perversion_travel",
@@ -91,11 +92,53 @@ def _at_n(table: dict, rows: np.ndarray, column: str, n_target: float) -> float:
     return float(np.interp(n_target, n[order], y[order]))
 
 
-def _events(table: dict, rows: np.ndarray, kind: str) -> list[int]:
+#: turns of the clamp within which a continuous injection and absorption that undo each
+#: other are one perversion crossing the count's threshold back and forth (settled_events)
+FLICKER_WINDOW = 0.05
+
+_OPPOSITE = {"injection": "absorption", "absorption": "injection"}
+
+
+def settled_events(table: dict, rows: np.ndarray,
+                   window: float = FLICKER_WINDOW) -> tuple[np.ndarray, int]:
+    """The ``event`` labels of ``rows`` with flickers removed, and how many pairs were.
+
+    A flicker: a 'continuous' injection or absorption followed, as the next event and
+    within ``window`` turns, by the opposite continuous one. The perversion count ignores
+    a run of one handedness shorter than one coil at a clamp (the clamps' boundary
+    layers, mesh.rodgeometry.clamped_rod_chirality), so a perversion one coil from a
+    clamp is counted or not by how its position falls on that threshold: fig2-z093 on the
+    default mesh read absorption, injection, absorption at n = −2.962, −2.972, −2.978
+    (its perversion at s/L 0.1053, —, 0.1066, —; one coil is 0.105 L). Both of a pair
+    are dropped (pairs taken left to right), so the event that stands is where the count
+    settles. Why 0.05 turn: the perversion travels about one coil per turn (fig3's
+    period 1.005 turns), so 0.05 turn is 5 % of a coil, ~4× that back-step of 0.0014 L
+    (1.3 % of a coil). The history itself keeps every row's count and event."""
     ev = table.get("event")
-    if ev is None:
+    labels = np.array(["" if ev is None else (str(ev[i]) if isinstance(ev[i], str) else "")
+                       for i in rows], dtype=object)
+    kind = _text(table, "event_kind")[rows] if rows.size else np.array([], dtype=object)
+    n = np.asarray(table["n"], dtype=float)[rows]
+    hits = [k for k in range(labels.size) if labels[k]]
+    pairs = 0
+    j = 0
+    while j + 1 < len(hits):
+        a, b = hits[j], hits[j + 1]
+        if (kind[a] == "continuous" and kind[b] == "continuous"
+                and _OPPOSITE.get(labels[a]) == labels[b] and abs(n[b] - n[a]) <= window):
+            labels[a] = labels[b] = ""
+            pairs += 1
+            j += 2
+        else:
+            j += 1
+    return labels, pairs
+
+
+def _events(table: dict, rows: np.ndarray, kind: str) -> list[int]:
+    if table.get("event") is None:
         return []
-    return [int(i) for i in rows if str(ev[i]) == kind]
+    labels, _ = settled_events(table, rows)
+    return [int(i) for i, e in zip(rows, labels, strict=True) if e == kind]
 
 
 def _snap(table: dict, rows: np.ndarray, kind: str, continuous: bool) -> dict:
@@ -233,10 +276,10 @@ def perversion_travel(positions: np.ndarray) -> dict | None:
 
 
 def _event_counts(table: dict, rows: np.ndarray) -> dict:
-    ev = table.get("event")
-    if ev is None:
+    if table.get("event") is None:
         return {}
-    kinds = [str(ev[i]) for i in rows if isinstance(ev[i], str) and ev[i]]
+    labels, _ = settled_events(table, rows)
+    kinds = [str(e) for e in labels if e]
     return {k: kinds.count(k) for k in sorted(set(kinds))}
 
 
@@ -268,6 +311,7 @@ def model_summary(table: dict | None, z_final: float, n0: float,
         "injection": _snap(table, rows, "injection", continuous),
         "absorption": _snap(table, rows, "absorption", continuous),
         "events": _event_counts(table, rows),
+        "flickers": settled_events(table, rows)[1] if "event" in table else 0,
         "energy_balance": None if continuous else energy_balance(table),
         # the same over the unwinding alone: the stretch's large steps in z dominate the
         # whole path's figure (fig3c: 2.2e-3 of its work against 2.6e-5 in the unwinding)

@@ -178,3 +178,31 @@ def test_energy_balance_between_snaps_is_the_trapezoidal_rules_error():
     assert exact["max_error"] <= 1e-12 * exact["total_work"]
     wrong = energy_balance(_path_table(torque_factor=1.01))
     assert 2e-3 < wrong["relative"] < 1e-2 + 1e-3
+
+
+def test_a_perversion_flickering_at_the_counts_threshold_is_one_absorption():
+    """fig2-z093's rows on the default mesh: a continuous absorption, injection and
+    absorption within 0.016 turn (the perversion one coil from the clamp, counted or
+    not). The summary settles on one absorption, at the last of them, and says one pair
+    was dropped; the same three events 0.1 turn apart (twice the window) are three."""
+    t, i_inj, i_abs = _unwinding_table(True)
+    t["event_kind"] = np.array(["bifurcation" if i == i_inj else
+                                ("continuous" if e else "") for i, e in enumerate(t["event"])],
+                               dtype=object)
+    for flicker in (True, False):
+        u = {k: v.copy() for k, v in t.items()}
+        rows = [i_abs, i_abs + 1, i_abs + 2]
+        if flicker:  # the three states 0.008 turn apart, as in the run
+            u["n"][rows] = u["n"][i_abs] - np.array([0.0, 0.008, 0.016])
+        u["event"][rows[1]], u["event_kind"][rows[1]] = "injection", "continuous"
+        u["event"][rows[2]], u["event_kind"][rows[2]] = "absorption", "continuous"
+        s = model_summary(u, 100.0, 9.5)
+        if flicker:
+            assert s["events"] == {"absorption": 1, "injection": 1}
+            assert s["flickers"] == 1
+            assert s["absorption"]["n"] == pytest.approx(u["n"][rows[2]])
+        else:
+            assert s["events"] == {"absorption": 2, "injection": 2}
+            assert s["flickers"] == 0
+            assert s["absorption"]["n"] == pytest.approx(u["n"][rows[0]])
+        assert s["injection"]["n"] == pytest.approx(u["n"][i_inj])
