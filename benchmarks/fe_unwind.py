@@ -4,7 +4,7 @@ follower: wall time, steps, Newton iterations, and where the time goes.
     python benchmarks/fe_unwind.py [CASE_DIR] [--start CHECKPOINT | --frame RUN:STEP]
                                    [--save FILE] [--steps] [--max-steps K] [--stop-n N]
                                    [--linear-solver auto|superlu|pardiso] [--threads K]
-                                   [--no-soft-split] [--fast-iterations K]
+                                   [--no-soft-split] [--fast-iterations K] [--fast-only]
 
 CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
 the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
@@ -18,7 +18,9 @@ K converged steps, --stop-n after the first state with n below N; --threads over
 corrector against the descent-first one); --fast-iterations overrides the step
 control's growth threshold (measured on the ci rod's (−) branch, 47 steps from its state
 at n = −1.08: 6 → 355 iterations, 2 cuts; 10 → 343 iterations, 13 cuts: longer steps
-fail more often, the steps are held by Newton's reach, not the threshold). Ctrl-C
+fail more often, the steps are held by Newton's reach, not the threshold); --fast-only
+turns PathControls.step_cost off (the step control before 2026-12-14: a slow step keeps
+its length). Ctrl-C
 prints the figures so far. Nothing is written; asserts nothing (the physics checks are in tests/).
 
 Buckets (wall seconds, inclusive of what they call): energy / gradient / tangent
@@ -117,6 +119,8 @@ def main() -> None:
     ap.add_argument("--fast-iterations", type=int,
                     help="override PathControls.fast_iterations (a step that converged in "
                     "at most this many iterations makes the next one bigger)")
+    ap.add_argument("--fast-only", action="store_true",
+                    help="PathControls.step_cost = False: only a fast step grows")
     args = ap.parse_args()
 
     from solver.run import load_or_build_mesh
@@ -156,7 +160,8 @@ def main() -> None:
                   f"{time.perf_counter() - t0:7.1f}s", flush=True)
 
     try:
-        overrides = {"soft_mode_split": not args.no_soft_split}
+        overrides = {"soft_mode_split": not args.no_soft_split,
+                     "step_cost": not args.fast_only}
         if args.fast_iterations is not None:
             overrides["fast_iterations"] = args.fast_iterations
         controls = controls_from_case(case, **overrides)

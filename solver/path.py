@@ -90,6 +90,9 @@ class PathControls:
     growth, cut                         step factors after a fast step / a failure.
     fast_iterations                     a step that converged in at most this many Newton
                                         iterations (without a cut) makes the next bigger.
+    step_cost                           after a slower step, its iterations per unit of
+                                        path against the step before decide the next
+                                        (see _next_step); off: the same length again.
     locate_tolerance                    a failing step this short brackets the critical
                                         point: snap instead of cutting further
                                         (raised to min_step if below it).
@@ -138,6 +141,7 @@ class PathControls:
     growth: float = 1.5
     cut: float = 0.5
     fast_iterations: int = 6
+    step_cost: bool = True
     locate_tolerance: float = 1e-4
     n_scale: float = 1.0
     z_scale: float = 1.0
@@ -700,7 +704,7 @@ def _next_step(state: _State, step_len: float, iterations: int, cuts: int, same:
     if iterations <= controls.fast_iterations:
         return min(state.h * controls.growth, cap)
     h_prev, n_prev = state.last_step, state.last_iterations
-    if not same or not math.isfinite(h_prev) or n_prev <= 0:
+    if not controls.step_cost or not same or not math.isfinite(h_prev) or n_prev <= 0:
         return state.h
     if step_len > h_prev * (1.0 + 1e-9):
         if iterations / step_len < n_prev / h_prev:

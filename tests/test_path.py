@@ -383,13 +383,16 @@ def test_pitchfork_symmetric_branch_not_followed():
 # --------------------------------------------------------------------------- step control
 
 
-def test_failing_newton_cuts_and_fast_newton_grows():
+@pytest.mark.parametrize("step_cost", [True, False])
+def test_failing_newton_cuts_and_fast_newton_grows(step_cost):
     """Non-uniform chain compressed to λ = 0.05 (stiffening log barrier) with only 3
-    Newton iterations allowed: big steps fail and are halved, easy ones grow by 1.5."""
+    Newton iterations allowed: big steps fail and are halved, easy ones grow by 1.5;
+    slower ones follow the cost rule, or with step_cost off keep their length."""
     m = Chain(m=6, length=10.0, k=[1, 3, 1, 2, 5, 1], c=[1, 0.5, 2, 1, 1, 0.3])
     controls = PathControls(initial_step=0.1, min_step=1e-4, max_step=0.4, growth=1.5,
                             cut=0.5, fast_iterations=2, z_scale=10.0, predictor="linear",
-                            descent_corrector=0, newton=NewtonControls(max_iterations=3))
+                            descent_corrector=0, newton=NewtonControls(max_iterations=3),
+                            step_cost=step_cost)
     path = [(1.0, 10.0), (1.0, 0.5), (3.0, 0.5)]
     result, recs = _run(m, path, controls)
     assert result.completed
@@ -406,8 +409,11 @@ def test_failing_newton_cuts_and_fast_newton_grows():
             assert r.step_size == prev.next_step * 0.5**r.cuts
         if r.cuts:  # no growth right after a cut
             assert r.next_step == r.step_size
-        else:
+        elif step_cost:
             assert r.next_step == _expected_next_step(prev, r, 2, 1.5, 0.4)
+        else:
+            assert r.next_step == (min(prev.next_step * 1.5, 0.4) if r.iterations <= 2
+                                   else prev.next_step)
     assert max(r.step_size for r in recs) == 0.4
 
 
