@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .summary import unwinding_rows  # noqa: E402
+from .summary import settled_events, unwinding_rows  # noqa: E402
 
 STYLE = {
     "fe": dict(color="C3", lw=1.6, label="3D FE (neo-Hookean solid)"),
@@ -49,10 +49,11 @@ def _model_rows(tables: dict, z_final: float, column: str):
 
 
 def _events(table: dict, rows: np.ndarray):
-    ev = table.get("event")
-    if ev is None:
+    """(row, event) of the events the summary counts (flickers dropped, settled_events)."""
+    if table.get("event") is None:
         return []
-    return [(i, str(ev[i])) for i in rows if isinstance(ev[i], str) and ev[i]]
+    labels, _ = settled_events(table, rows)
+    return [(int(i), str(e)) for i, e in zip(rows, labels, strict=True) if e]
 
 
 def _mark_events(ax, table, rows, ycol, color):
