@@ -629,14 +629,16 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
             lin_new = lin_at(res.x)
             if not stability or lin_new.stable:
                 same = state.stage == stage and state.arc < arc_new
-                h_next = _next_step(state, step_len, newton_iterations, cuts, same,
+                # the converged try's iterations, the record's: a resume rebuilds
+                # last_iterations from the record, so the rule sees the same numbers
+                h_next = _next_step(state, step_len, res.iterations, cuts, same,
                                     controls, controls.max_step_on(stage))
                 regular = cuts == 0 and same
                 new = _State(res.x, res.gradient, res.energy, lin_new, stage, arc_new, n_new,
                              z_new, max(h_next, controls.min_step), state.step + 1,
                              state.x if same else None, state.arc if same else math.nan,
                              step_len if regular else math.nan,
-                             newton_iterations if regular else 0)
+                             res.iterations if regular else 0)
                 deliver(_record(model, new, res.iterations, step_len, cuts, "", None))
                 return new
             failure = "unstable"
@@ -684,7 +686,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
 def _next_step(state: _State, step_len: float, iterations: int, cuts: int, same: bool,
                controls: PathControls, cap: float) -> float:
     """The next step's size after an accepted one of length ``step_len`` from ``state``
-    that took ``iterations`` Newton iterations after ``cuts`` cuts.
+    whose converged try took ``iterations`` Newton iterations, after ``cuts`` cuts.
 
     After a cut: the step that converged. A fast step (≤ fast_iterations): ×growth.
     Otherwise the cost per unit of path, iterations/length, decides, against the
