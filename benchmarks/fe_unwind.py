@@ -125,12 +125,9 @@ def main() -> None:
 
     from solver.run import load_or_build_mesh
 
-    class _Dir:  # load_or_build_mesh only needs .mesh
-        mesh = args.case / "mesh"
-
     case = load_case(args.case / "case.toml")
-    mesh_dir = _Dir()
-    if not (mesh_dir.mesh / "helix.vtu").exists():
+    mesh_dir = args.case / "mesh"
+    if not (mesh_dir / "helix.vtu").exists():
         from mesh.helix import build_rod_mesh
         rod_mesh = build_rod_mesh(case.geometry, case.mesh)
     else:

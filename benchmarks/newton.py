@@ -460,10 +460,8 @@ def bench_creep(args):
 
     case = load_case(args.case / "case.toml")
 
-    class _Dir:  # load_or_build_mesh only needs .mesh
-        mesh = args.case / "mesh"
-
-    rod = FERod(load_or_build_mesh(case, _Dir, print), case.geometry, case.material,
+    rod = FERod(load_or_build_mesh(case, args.case / "mesh", print), case.geometry,
+                case.material,
                 case.solver.quadrature_order)
     rod.tangent = "exact"
     x = read_checkpoint(args.checkpoint)["x"]
@@ -528,10 +526,8 @@ def bench_variants(args):
 
     case = load_case(args.case / "case.toml")
 
-    class _Dir:  # load_or_build_mesh only needs .mesh
-        mesh = args.case / "mesh"
-
-    rod = FERod(load_or_build_mesh(case, _Dir, print), case.geometry, case.material,
+    rod = FERod(load_or_build_mesh(case, args.case / "mesh", print), case.geometry,
+                case.material,
                 case.solver.quadrature_order)
     start = record_from_arrays(read_checkpoint(args.checkpoint))
     base = controls_from_case(case)

@@ -56,10 +56,7 @@ class _Snapped(Exception):
 def _rod(run: Path):
     case = load_case(run / "case.toml")
 
-    class _Dir:
-        mesh = run / "mesh"
-
-    rod_mesh = load_or_build_mesh(case, _Dir(), print)
+    rod_mesh = load_or_build_mesh(case, run / "mesh", print)
     model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
                   threads=1)
     return case, model

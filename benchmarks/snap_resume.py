@@ -61,10 +61,7 @@ def main() -> None:
     args = ap.parse_args()
     case = load_case(args.run / "case.toml")
 
-    class _Dir:
-        mesh = args.run / "mesh"
-
-    rod_mesh = load_or_build_mesh(case, _Dir(), print)
+    rod_mesh = load_or_build_mesh(case, args.run / "mesh", print)
     start = _record_from_frame(case, str(args.run), str(args.step))
 
     def snap(store):

@@ -134,16 +134,11 @@ def settled_events(table: dict, rows: np.ndarray,
     return labels, pairs
 
 
-def _events(table: dict, rows: np.ndarray, kind: str) -> list[int]:
-    if table.get("event") is None:
-        return []
-    labels, _ = settled_events(table, rows)
-    return [int(i) for i, e in zip(rows, labels, strict=True) if e == kind]
-
-
-def _snap(table: dict, rows: np.ndarray, kind: str, continuous: bool) -> dict:
-    """n of the first ``kind`` event along the unwinding, and the jump of M across it."""
-    hits = _events(table, rows, kind)
+def _snap(table: dict, rows: np.ndarray, labels: np.ndarray, kind: str,
+          continuous: bool) -> dict:
+    """n of the first ``kind`` event along the unwinding (``labels``: the rows' settled
+    events), and the jump of M across it."""
+    hits = [int(i) for i, e in zip(rows, labels, strict=True) if e == kind]
     if not hits:
         return {"n": None, "n_over_n0": None, "torque_jump": None, "torque_before": None,
                 "torque_after": None}
@@ -275,10 +270,9 @@ def perversion_travel(positions: np.ndarray) -> dict | None:
             "backtrack": float(np.max(ahead - sign * p)), "rows": int(p.size)}
 
 
-def _event_counts(table: dict, rows: np.ndarray) -> dict:
+def _event_counts(table: dict, labels: np.ndarray) -> dict:
     if table.get("event") is None:
         return {}
-    labels, _ = settled_events(table, rows)
     kinds = [str(e) for e in labels if e]
     return {k: kinds.count(k) for k in sorted(set(kinds))}
 
@@ -298,6 +292,7 @@ def model_summary(table: dict | None, z_final: float, n0: float,
         return None
     mixed = _mixed_mask(table, rows)
     torque = np.asarray(table["torque"], dtype=float)[rows]
+    labels, flickers = settled_events(table, rows)
     plateau = float(np.nanmean(torque[mixed])) if mixed.any() else math.nan
     out = {
         "rows": int(rows.size),
@@ -308,10 +303,10 @@ def model_summary(table: dict | None, z_final: float, n0: float,
                                               if mixed.any() else math.nan),
         "torque_at_n0": _none_if_nan(_at_n(table, rows, "torque", 0.0)),
         "tension_at_n0": _none_if_nan(_at_n(table, rows, "tension", 0.0)),
-        "injection": _snap(table, rows, "injection", continuous),
-        "absorption": _snap(table, rows, "absorption", continuous),
-        "events": _event_counts(table, rows),
-        "flickers": settled_events(table, rows)[1] if "event" in table else 0,
+        "injection": _snap(table, rows, labels, "injection", continuous),
+        "absorption": _snap(table, rows, labels, "absorption", continuous),
+        "events": _event_counts(table, labels),
+        "flickers": flickers,
         "energy_balance": None if continuous else energy_balance(table),
         # the same over the unwinding alone: the stretch's large steps in z dominate the
         # whole path's figure (fig3c: 2.2e-3 of its work against 2.6e-5 in the unwinding)

@@ -149,22 +149,23 @@ def record_from_arrays(ck: dict) -> StepRecord:
 # ---------------------------------------------------------------------------- solve
 
 
-def load_or_build_mesh(case: Case, cdir, say: Callable[[str], None]):
-    """The case's mesh from mesh/ (built and written there when absent)."""
+def load_or_build_mesh(case: Case, mesh_dir: Path, say: Callable[[str], None]):
+    """The case's mesh from ``mesh_dir`` (a case's mesh/; built and written there when
+    absent)."""
     from mesh.helix import build_rod_mesh
     from mesh.io import mesh_matches, read_rod_mesh, write_mesh
 
-    if (cdir.mesh / "helix.vtu").exists() or (cdir.mesh / "helix.msh").exists():
-        if not mesh_matches(cdir.mesh, case.geometry, case.mesh):
+    if (mesh_dir / "helix.vtu").exists() or (mesh_dir / "helix.msh").exists():
+        if not mesh_matches(mesh_dir, case.geometry, case.mesh):
             raise CaseError(
-                f"'{cdir.mesh}' was not built from this case.toml ([geometry] or [mesh] "
+                f"'{mesh_dir}' was not built from this case.toml ([geometry] or [mesh] "
                 "differ): run `helixfem mesh CASE --overwrite` first"
             )
-        return read_rod_mesh(cdir.mesh)
-    say(f"solve: no mesh in {cdir.mesh}, meshing")
+        return read_rod_mesh(mesh_dir)
+    say(f"solve: no mesh in {mesh_dir}, meshing")
     rod_mesh = build_rod_mesh(case.geometry, case.mesh)
-    cdir.mesh.mkdir(parents=True, exist_ok=True)
-    write_mesh(rod_mesh, cdir.mesh, case.geometry, case.mesh)
+    mesh_dir.mkdir(parents=True, exist_ok=True)
+    write_mesh(rod_mesh, mesh_dir, case.geometry, case.mesh)
     return rod_mesh
 
 
@@ -274,7 +275,7 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     from solver.tractions import clamp_traction_loads
 
     resuming = prepare_results(cdir, RESULT_FILES, resume, overwrite)
-    rod_mesh = load_or_build_mesh(case, cdir, say)
+    rod_mesh = load_or_build_mesh(case, cdir.mesh, say)
     model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
                   threads=kernel_threads(case.solver.threads))
     profile = Profile()
