@@ -5,6 +5,7 @@ Prints figures; asserts nothing.
     python benchmarks/snap_descent.py snap RUN_DIR STEP
     python benchmarks/snap_descent.py stage RUN_DIR DESCENT_NPZ [--iterations K]
     python benchmarks/snap_descent.py rod CASE_DIR
+    python benchmarks/snap_descent.py chain RUN_DIR STEP [--softest 20 200 ...]
 
 ``snap``: from state STEP of a finished `helixfem solve` in RUN_DIR (e.g. a run of
 cases/ci and the state before its injection) the follower runs to the snap once per
@@ -20,6 +21,10 @@ fig2-z088's injection ran ~2 h, too long to run to its end twice here).
 follower and descent) per setting, into temporary directories; printed: wall time, the
 iterations summed over rod.csv (a snap's row carries its descent's), the events, and the
 largest torque difference between the two runs.
+
+``chain``: as ``snap``, once per K/μ of the chain's softest stage (FERod
+softest_bulk_ratio; 20 is the default, a value at or above the rod's own K/μ/2 descends
+the rod alone); printed as ``snap``.
 """
 
 from __future__ import annotations
@@ -53,41 +58,53 @@ class _Snapped(Exception):
     pass
 
 
-def _rod(run: Path):
+def _rod(run: Path, softest_bulk_ratio: float = 20.0):
     case = load_case(run / "case.toml")
 
     rod_mesh = load_or_build_mesh(case, run / "mesh", print)
     model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
-                  threads=1)
+                  threads=1, softest_bulk_ratio=softest_bulk_ratio)
     return case, model
 
 
 def snap(run: Path, step: int) -> None:
     case, model = _rod(run)
-    start = _record_from_frame(case, str(run), str(step))
     base = controls_from_case(case)
     for name, extrapolate in SETTINGS:
-        controls = dataclasses.replace(base, snap_extrapolate=extrapolate)
-        got = []
+        _snap_once(name, case, model, run, step,
+                   dataclasses.replace(base, snap_extrapolate=extrapolate))
 
-        def on_step(record, got=got):
-            got.append(record)
-            if record.event:
-                raise _Snapped
 
-        t = time.perf_counter()
-        try:
-            follow_path(model, waypoints_from_case(case), controls, on_step=on_step,
-                        start=start, linear_solver=DirectSolver(case.solver.linear_solver),
-                        stability=True, keep_states=False)
-            raise SystemExit(f"no snap after state {step}")
-        except _Snapped:
-            r = got[-1]
-        print(f"{name:>12}: {r.event} at n = {r.n:.6f}, "
-              f"{r.event_info['descent_iterations']} descent iterations, "
-              f"{time.perf_counter() - t:.1f} s to the snap's end; E after "
-              f"{r.energy:.10g} N·mm, M after {r.loads.torque:.8g} N·mm, "
-              f"alpha {r.event_info.get('alpha_after', float('nan')):.4f}", flush=True)
+def chain(run: Path, step: int, softest: list[float]) -> None:
+    for ratio in softest:
+        case, model = _rod(run, ratio)
+        stages = ", ".join(m.label for m in model.volumetric_continuation()) or "none"
+        _snap_once(f"from {ratio:g}", case, model, run, step, controls_from_case(case))
+        print(f"{'':>12}  (softer stages: {stages})", flush=True)
+
+
+def _snap_once(name: str, case, model, run: Path, step: int, controls) -> None:
+    start = _record_from_frame(case, str(run), str(step))
+    got = []
+
+    def on_step(record, got=got):
+        got.append(record)
+        if record.event:
+            raise _Snapped
+
+    t = time.perf_counter()
+    try:
+        follow_path(model, waypoints_from_case(case), controls, on_step=on_step,
+                    start=start, linear_solver=DirectSolver(case.solver.linear_solver),
+                    stability=True, keep_states=False)
+        raise SystemExit(f"no snap after state {step}")
+    except _Snapped:
+        r = got[-1]
+    print(f"{name:>12}: {r.event} at n = {r.n:.6f}, "
+          f"{r.event_info['descent_iterations']} descent iterations, "
+          f"{time.perf_counter() - t:.1f} s to the snap's end; E after "
+          f"{r.energy:.10g} N·mm, M after {r.loads.torque:.8g} N·mm, "
+          f"alpha {r.event_info.get('alpha_after', float('nan')):.4f}", flush=True)
 
 
 def stage(run: Path, descent_npz: Path, iterations: int) -> None:
@@ -155,9 +172,15 @@ def main() -> None:
     b.add_argument("--iterations", type=int, default=60)
     c = sub.add_parser("rod")
     c.add_argument("case_dir", type=Path)
+    d = sub.add_parser("chain")
+    d.add_argument("run", type=Path)
+    d.add_argument("step", type=int)
+    d.add_argument("--softest", type=float, nargs="+", default=[20.0, 200.0])
     args = ap.parse_args()
     if args.what == "snap":
         snap(args.run, args.step)
+    elif args.what == "chain":
+        chain(args.run, args.step, args.softest)
     elif args.what == "stage":
         stage(args.run, args.descent_npz, args.iterations)
     else:

@@ -262,6 +262,14 @@ class SolverSpec:
         "more than 6 000; a descent stopped by the budget or interrupted resumes from its "
         "last saved iterate with --resume, with a new budget)",
         check=lambda x: 1 <= x <= 10**7, allowed="an integer in [1, 10000000]")
+    snap_softest_bulk_ratio: float = _key(
+        200.0,
+        "K/μ of the softest rod a snap's descent goes through first (then ×10 up to the "
+        "rod's own; at or above half of it, the rod alone). On the default-mesh paper's rod "
+        "the K/μ = 20 stage went back to the symmetric state on all three fig2 injections "
+        "and K/μ = 200 carried each; on the ci rod 20 is the faster start (166 against 237 "
+        "iterations, the same minimum)",
+        check=lambda x: 1 <= x <= 1e6, allowed="a number in [1, 1e6]")
 
 
 @dataclass(frozen=True)

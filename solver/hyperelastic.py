@@ -70,13 +70,17 @@ class FERod:
 
     tangent: 'auto' (default) or 'exact', see the module docstring; exact_below: the
     relative free residual, pressure_below: the max |p_h|/μ, below either of which
-    'auto' returns the exact Hessian.
+    'auto' returns the exact Hessian. softest_bulk_ratio: K/μ of the first softer rod
+    of a snap's descent (:meth:`volumetric_continuation`; the case key
+    [solver] snap_softest_bulk_ratio, whose default this is).
     """
 
     def __init__(self, rod_mesh, geometry, material, quadrature_order: int = 0,
                  chunk: int = asm.DEFAULT_CHUNK, skfem_mesh=None, tangent: str = "auto",
-                 exact_below: float = 1e-2, pressure_below: float = 2.0, threads: int = 1):
+                 exact_below: float = 1e-2, pressure_below: float = 2.0, threads: int = 1,
+                 softest_bulk_ratio: float = 200.0):
         self.rod_mesh = rod_mesh
+        self.softest_bulk_ratio = float(softest_bulk_ratio)
         # element chunks evaluated by this many threads (numpy's kernels release the
         # GIL). The sums are taken in chunk order, so the same chunks give the same bits
         # on any number of threads; with threads > 1 the chunk is capped so that every
@@ -200,23 +204,29 @@ class FERod:
         return f"K/μ={self.law.bulk_modulus / self.law.shear_modulus:g}"
 
     def volumetric_continuation(self) -> list[FERod]:
-        """Softer rods for a long snap descent, softest first: K/μ = 20, 200, … (×10)
-        below this rod's own K/μ (none for K ≤ 20 μ, ν ≲ 0.475).
+        """Softer rods for a long snap descent, softest first: K/μ = softest_bulk_ratio,
+        ×10, … below half of this rod's own K/μ (none when the first is not).
 
         Why: a snap moves whole coils through finite rotations, and a Newton step
         changes volumes to second order in the rotation it takes, which K = 2000 μ
-        penalises: the descent's trust region stays small for hundreds of steps. At
-        K/μ = 20 the same rotations are cheap, and each stage starts the next one ×10
+        penalises: the descent's trust region stays small for hundreds of steps. On a
+        softer rod the same rotations are cheap, and each stage starts the next one ×10
         stiffer close to its minimum. Measured on the ci rod's injection (the descent
         after the relaxation along the mode, same minimum E = 2.69658 N·mm, M after
         −0.061398 N·mm): 702 iterations in one descent at K/μ = 2000; 149 + 35 + 12 with
         the stages 20, 200, 2000; with the single stage 20: 170 + 128; from K/μ = 5 it
         found a minimum that the true rod has as a saddle (C/B = 1/(1 + ν) of the rod
-        changes with ν, and with it where the helix bifurcates), hence 20.
+        changes with ν, and with it where the helix bifurcates), hence no softer than
+        20. The whole snap from the ci run's state 57 (`benchmarks/snap_descent.py
+        chain`): 166 descent iterations (38.6 s) from 20, 237 (44.0 s) from 200, 449
+        (65.3 s) on the rod alone, the same minimum. On the default-mesh paper's rod
+        the K/μ = 20 stage went back to the symmetric state on all three fig2
+        injections (the chain is then retried without it, ~30 min lost on fig2-z082)
+        and K/μ = 200 carried each: hence 200 by default.
         """
         mu, k = self.law.shear_modulus, self.law.bulk_modulus
         ratios = []
-        ratio = 20.0
+        ratio = self.softest_bulk_ratio
         while ratio * mu < 0.5 * k:
             ratios.append(ratio)
             ratio *= 10.0

@@ -277,7 +277,8 @@ def solve_case(case: Case, cdir, resume: bool = False, overwrite: bool = False,
     resuming = prepare_results(cdir, RESULT_FILES, resume, overwrite)
     rod_mesh = load_or_build_mesh(case, cdir.mesh, say)
     model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
-                  threads=kernel_threads(case.solver.threads))
+                  threads=kernel_threads(case.solver.threads),
+                  softest_bulk_ratio=case.solver.snap_softest_bulk_ratio)
     profile = Profile()
     profile_evaluations(model, profile)
     linear_solver = DirectSolver(case.solver.linear_solver, profile=profile)

@@ -7,6 +7,7 @@ incremental Newton here is test-local and minimal: it is not the production path
 follower (solver/path.py) and must not become one.
 """
 
+import copy
 import math
 
 import numpy as np
@@ -126,16 +127,27 @@ def test_softer_stages_share_the_rod_and_change_only_the_bulk_term(helix):
     (Π = Π_iso + K·V with V the projected volume term), so at any state the energy of
     the rod with K' is Π_0 + (K'/K)(Π_K − Π_0), to round-off (1e-12 relative: the same
     element sums in another order of operations); the stages are K/μ = 20 and 200 below
-    the case's 2000; a stage's evaluations leave the rod's own cached ones alone."""
+    the case's 2000 from softest_bulk_ratio = 20 (200 alone by default, none from 1000);
+    a stage's evaluations leave the rod's own cached ones alone."""
     rng = np.random.default_rng(3)
     u = 0.01 * rng.standard_normal(helix.n_dofs)
     e = helix.energy(u)
     g = helix.gradient(u).copy()
     k = helix.law.bulk_modulus
     iso = helix.with_bulk_modulus(0.0)
-    stages = helix.volumetric_continuation()
-    ratios = [st.law.bulk_modulus / st.law.shear_modulus for st in stages]
-    assert ratios == pytest.approx([20.0, 200.0])
+    def ratios_from(softest):
+        rod = copy.copy(helix)
+        rod.softest_bulk_ratio = softest
+        return [st.law.bulk_modulus / st.law.shear_modulus
+                for st in rod.volumetric_continuation()]
+
+    assert [st.law.bulk_modulus / st.law.shear_modulus
+            for st in helix.volumetric_continuation()] == pytest.approx([200.0])
+    assert ratios_from(20.0) == pytest.approx([20.0, 200.0])
+    assert ratios_from(1000.0) == []
+    rod20 = copy.copy(helix)
+    rod20.softest_bulk_ratio = 20.0
+    stages = rod20.volumetric_continuation()
     assert helix.law.bulk_modulus / helix.law.shear_modulus == pytest.approx(2000.0)
     e0 = iso.energy(u)
     assert 0 < e0 < e
