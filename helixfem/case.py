@@ -267,8 +267,8 @@ class SolverSpec:
         "K/μ of the softest rod a snap's descent goes through first (then ×10 up to the "
         "rod's own; at or above half of it, the rod alone). On the default-mesh paper's rod "
         "the K/μ = 20 stage went back to the symmetric state on all three fig2 injections "
-        "and K/μ = 200 carried each; on the ci rod 20 is the faster start (166 against 237 "
-        "iterations, the same minimum)",
+        "and K/μ = 200 alone carried each (fig2-z082's in its second round); on the ci rod "
+        "20 is the faster start (166 against 237 iterations, the same minimum)",
         check=lambda x: 1 <= x <= 1e6, allowed="a number in [1, 1e6]")
 
 

@@ -222,7 +222,8 @@ class FERod:
         (65.3 s) on the rod alone, the same minimum. On the default-mesh paper's rod
         the K/μ = 20 stage went back to the symmetric state on all three fig2
         injections (the chain is then retried without it, ~30 min lost on fig2-z082)
-        and K/μ = 200 carried each: hence 200 by default.
+        and K/μ = 200 alone carried each (fig2-z082's in its second round): hence 200
+        by default.
         """
         mu, k = self.law.shear_modulus, self.law.bulk_modulus
         ratios = []
