@@ -6,6 +6,7 @@
     helixfem post CASE         plots and report from the files a run left
     helixfem run [CASE]        all of them in order (no CASE: the paper's rod in a new folder)
     helixfem sweep SWEEP       many variants of a base case, through dask.distributed
+    helixfem compare CASE...   several cases side by side (the paper's Fig. 2, a table)
 
 Bad input exits with status 2 and one message; an interrupted solve exits 130 after
 saving; a solve that cannot continue (step below the minimum) exits 1, keeping every
@@ -83,6 +84,13 @@ def cmd_run(case_path: str | None, resume: bool, overwrite: bool) -> int:
     return cmd_post(case_path)
 
 
+def cmd_compare(case_paths: list[str], output: str, overwrite: bool) -> int:
+    from helixfem.stages import compare_stage
+
+    compare_stage(case_paths, output, overwrite=overwrite, say=_say)
+    return 0
+
+
 def cmd_sweep(sweep_file: str, scheduler: str | None, workers: int) -> int:
     from helixfem.sweep import run_sweep
 
@@ -130,6 +138,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="address of an existing dask scheduler (default: a LocalCluster)")
     sp.add_argument("--workers", type=int, default=2,
                     help="workers of the LocalCluster (ignored with --scheduler)")
+    sp = sub.add_parser("compare", help="several cases side by side: T(n), M(n) and a table")
+    sp.add_argument("cases", nargs="+", help="case directories with results")
+    sp.add_argument("--output", default="compare",
+                    help="folder for compare.csv, compare.md, compare_loads.png "
+                    "(default: ./compare)")
+    sp.add_argument("--overwrite", action="store_true",
+                    help="replace the files of an earlier comparison there")
     return p
 
 
@@ -153,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
             code = cmd_kirchhoff(args.case, args.overwrite)
         elif args.command == "post":
             code = cmd_post(args.case)
+        elif args.command == "compare":
+            code = cmd_compare(args.cases, args.output, args.overwrite)
         elif args.command == "sweep":
             code = cmd_sweep(args.sweep, args.scheduler, args.workers)
         else:

@@ -132,6 +132,54 @@ def post_stage(case_path, say: Say = print) -> list[Path]:
     return written
 
 
+# ---------------------------------------------------------------------------- compare
+
+COMPARE_FILES = ("compare.csv", "compare.md", "compare_loads.png")
+
+
+def compare_stage(case_paths, output, overwrite: bool = False, say: Say = print) -> list[Path]:
+    """Several case directories side by side (postprocess.compare) into ``output``:
+    compare.csv and compare.md (one row or column per case) and compare_loads.png (the
+    paper's Fig. 2). Each case needs the results of at least one model; files of an
+    earlier comparison are replaced only with ``overwrite``."""
+    from postprocess.compare import (
+        compare_csv,
+        compare_markdown,
+        comparison_row,
+        plot_compare_loads,
+    )
+    from postprocess.summary import case_summary
+    from postprocess.tables import case_tables
+    from solver.output import atomic_write_text
+
+    entries, rows = [], []
+    names = [Path(p).resolve().name for p in case_paths]
+    for path, name in zip(case_paths, names, strict=True):
+        cdir, case = open_case(path)
+        tables = case_tables(cdir.results)
+        if all(t is None for t in tables.values()):
+            raise CaseError(
+                f"'{cdir.root}' has no results to compare (results/history.csv, rod.csv "
+                "or biphasic.csv): run `helixfem solve` or `helixfem kirchhoff` on it first")
+        entries.append((name, case, tables))
+        rows.append(comparison_row(name, case, tables, case_summary(case, tables)))
+    if len(set(names)) != len(names):
+        raise CaseError(f"case directories with the same name: {', '.join(names)}; "
+                        "their rows could not be told apart")
+    out = Path(output)
+    taken = [out / f for f in COMPARE_FILES if (out / f).exists()]
+    if taken and not overwrite:
+        raise CaseError(f"'{out}' already holds {', '.join(p.name for p in taken)}: "
+                        "pass --overwrite to replace them, or another --output")
+    ensure_dir(out)
+    atomic_write_text(out / "compare.csv", compare_csv(rows))
+    atomic_write_text(out / "compare.md", compare_markdown(rows))
+    written = [out / "compare.csv", out / "compare.md", plot_compare_loads(entries, out)]
+    for p in written:
+        say(f"compare: wrote {p}")
+    return written
+
+
 # ---------------------------------------------------------------------------- default case
 
 DEFAULT_CASE_TOML = """\

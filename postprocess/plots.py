@@ -26,7 +26,7 @@ EVENT_MARK = {"injection": ("v", "injection"), "absorption": ("^", "absorption")
               "snap": ("x", "snap")}
 
 
-def _save(fig, axes, path: Path) -> Path:
+def save_figure(fig, axes, path: Path) -> Path:
     """Grid the axes, lay out, write the PNG and free the figure."""
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -48,7 +48,7 @@ def _model_rows(tables: dict, z_final: float, column: str):
             yield key, t, rows
 
 
-def _events(table: dict, rows: np.ndarray):
+def event_rows(table: dict, rows: np.ndarray):
     """(row, event) of the events the summary counts (flickers dropped, settled_events)."""
     if table.get("event") is None:
         return []
@@ -57,7 +57,7 @@ def _events(table: dict, rows: np.ndarray):
 
 
 def _mark_events(ax, table, rows, ycol, color):
-    for i, kind in _events(table, rows):
+    for i, kind in event_rows(table, rows):
         marker, _ = EVENT_MARK.get(kind, ("x", kind))
         ax.plot(table["n"][i], table[ycol][i], marker, ms=9, mfc="none", mew=1.8, color=color)
 
@@ -94,7 +94,7 @@ def plot_loads(case, tables: dict, out: Path) -> Path:
         f"(n0 = {g.coils:g}, z0/L = {g.z0 / g.length:.3f}, R0 = {g.radius:g} mm, "
         f"d = {g.thickness:g} mm)", fontsize=10)
     ax_m.legend(fontsize=8, loc="best")
-    return _save(fig, (ax_t, ax_m), out / "loads.png")
+    return save_figure(fig, (ax_t, ax_m), out / "loads.png")
 
 
 def plot_chirality(case, tables: dict, out: Path) -> Path:
@@ -133,7 +133,7 @@ def plot_chirality(case, tables: dict, out: Path) -> Path:
     ax_s.set_xlabel("winding number n (turns)")
     ax_s.invert_xaxis()
     ax_a.legend(fontsize=8)
-    return _save(fig, (ax_a, ax_s), out / "chirality.png")
+    return save_figure(fig, (ax_a, ax_s), out / "chirality.png")
 
 
 def plot_energy(case, tables: dict, out: Path) -> Path:
@@ -150,7 +150,7 @@ def plot_energy(case, tables: dict, out: Path) -> Path:
                  "  (▽ injection, △ absorption)", fontsize=10)
     ax.invert_xaxis()
     ax.legend(fontsize=8)
-    return _save(fig, (ax,), out / "energy.png")
+    return save_figure(fig, (ax,), out / "energy.png")
 
 
 def snap_points(table: dict, n0: float, length: float) -> list[tuple[str, float, float]]:
@@ -208,7 +208,7 @@ def plot_phase_diagram(case, tables: dict, phase: dict | None, out: Path) -> Pat
     ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2,
               frameon=False)
     ax.set_title(f"Phase diagram, z0/L = {g.z0 / g.length:.3f}, n0 = {g.coils:g}", fontsize=10)
-    return _save(fig, (ax,), out / "phase_diagram_models.png")
+    return save_figure(fig, (ax,), out / "phase_diagram_models.png")
 
 
 def plot_traction_check(case, history: dict, out: Path) -> Path:
@@ -239,4 +239,4 @@ def plot_traction_check(case, history: dict, out: Path) -> Path:
     axes[2].legend(fontsize=8)
     axes[0].set_title("FE clamp loads: reactions vs stress (mesh-quality "
                       "indicator; dashed red: ±1 %)", fontsize=10)
-    return _save(fig, axes, out / "traction_check.png")
+    return save_figure(fig, axes, out / "traction_check.png")

@@ -30,7 +30,7 @@ import numpy as np
 from postprocess import plots
 from postprocess.contact import contact_warnings, format_contact
 from postprocess.summary import FLICKER_WINDOW, case_summary, write_summary
-from postprocess.tables import read_optional
+from postprocess.tables import case_tables, read_optional
 
 __all__ = ["postprocess_case", "fe_centerlines", "frame_centerline", "write_contact_csv",
            "report_html"]
@@ -416,12 +416,7 @@ def postprocess_case(case, cdir) -> list[Path]:
     ensure_dir(cdir.plots)
     ensure_dir(cdir.results)
     res = cdir.results
-    tables = {
-        "fe": read_optional(cdir.history),
-        "rod": read_optional(res / "rod.csv"),
-        "biphasic": read_optional(res / "biphasic.csv"),
-    }
-    tables = {k: (v if v and len(v.get("n", [])) else None) for k, v in tables.items()}
+    tables = case_tables(res)
     phase = read_optional(res / "phase_diagram.csv")
     solve = _read_json(res / "solve.json")
     run = _read_json(cdir.run_json)

@@ -67,7 +67,7 @@ def eq6_plateau_torque(geometry, material, z: float) -> float:
             / (geometry.radius * geometry.length**2))
 
 
-def _mixed_mask(table: dict, rows: np.ndarray) -> np.ndarray:
+def mixed_mask(table: dict, rows: np.ndarray) -> np.ndarray:
     if "state" in table:
         return np.array([str(s) == "mixed" for s in table["state"][rows]], dtype=bool)
     if "perversions" in table:
@@ -290,7 +290,7 @@ def model_summary(table: dict | None, z_final: float, n0: float,
     rows = unwinding_rows(table, z_final)
     if rows.size == 0:
         return None
-    mixed = _mixed_mask(table, rows)
+    mixed = mixed_mask(table, rows)
     torque = np.asarray(table["torque"], dtype=float)[rows]
     labels, flickers = settled_events(table, rows)
     plateau = float(np.nanmean(torque[mixed])) if mixed.any() else math.nan

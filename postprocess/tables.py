@@ -38,3 +38,14 @@ def read_table(path: str | Path) -> dict[str, np.ndarray]:
 def read_optional(path: str | Path) -> dict[str, np.ndarray] | None:
     path = Path(path)
     return read_table(path) if path.exists() else None
+
+
+#: the tables a run leaves in results/, by model
+CASE_TABLES = {"fe": "history.csv", "rod": "rod.csv", "biphasic": "biphasic.csv"}
+
+
+def case_tables(results: str | Path) -> dict[str, dict[str, np.ndarray] | None]:
+    """{'fe', 'rod', 'biphasic'}: the tables of a results folder (CASE_TABLES), each
+    None when its file is absent or has no rows."""
+    tables = {k: read_optional(Path(results) / f) for k, f in CASE_TABLES.items()}
+    return {k: (v if v and len(v.get("n", [])) else None) for k, v in tables.items()}

@@ -31,7 +31,7 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("command", ["mesh", "solve", "kirchhoff", "post", "run"])
+@pytest.mark.parametrize("command", ["mesh", "solve", "kirchhoff", "post", "run", "compare"])
 @pytest.mark.parametrize("label,text,words", CASES, ids=[c[0] for c in CASES])
 def test_bad_case_exit_2(tmp_path, command, label, text, words):
     root = make_case(tmp_path / "case", text)
