@@ -26,6 +26,7 @@ biphasic model:
   4.7e-4 of the work.
 """
 
+import csv
 import os
 import shutil
 import subprocess
@@ -159,3 +160,29 @@ def test_ci_run_leaves_the_report_and_the_paraview_series(ci_run):
     pvd = (case_dir / "results" / "solution.pvd").read_text()
     assert pvd.count("<DataSet") >= 10
     assert np.isfinite(np.asarray(h["torque_traction"], dtype=float)).all()
+
+
+def test_compare_of_the_ci_run_reads_what_its_summary_says(ci_run, tmp_path):
+    """`helixfem compare` on the real run (its history, rod and biphasic tables): the
+    events, plateau and oscillation it reports are summary.json's, and its end loads are
+    the last history row's, at n = −n0."""
+    case_dir, summary, h = ci_run
+    proc = subprocess.run([sys.executable, "-m", "helixfem", "compare", str(case_dir),
+                           "--output", str(tmp_path / "cmp")],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    with (tmp_path / "cmp" / "compare.csv").open() as f:
+        (row,) = list(csv.DictReader(f))
+    fe, rod = summary["models"]["fe"], summary["models"]["rod"]
+    assert float(row["injection_n_fe"]) == pytest.approx(fe["injection"]["n"], rel=1e-7)
+    assert float(row["absorption_n_fe"]) == pytest.approx(fe["absorption"]["n"], rel=1e-7)
+    assert float(row["injection_n_rod"]) == pytest.approx(rod["injection"]["n"], rel=1e-7)
+    assert float(row["plateau_torque_fe"]) == pytest.approx(fe["plateau_torque_mean"],
+                                                            rel=1e-7)
+    assert float(row["oscillation_period_fe"]) == pytest.approx(fe["oscillation"]["period"],
+                                                                rel=1e-7)
+    assert float(row["fe_n_end"]) == pytest.approx(-summary["n0"])
+    assert float(row["torque_end_fe"]) == pytest.approx(h["torque"][-1], rel=1e-7)
+    # the plateau against the biphasic model on the FE's own stretch of n: within the 5 %
+    # of the issue's check, as the plateau mean is
+    assert abs(float(row["plateau_fe_vs_biphasic_same_n"])) < 0.05
