@@ -136,11 +136,25 @@ def plot_chirality(case, tables: dict, out: Path) -> Path:
     return save_figure(fig, (ax_a, ax_s), out / "chirality.png")
 
 
+#: the biphasic model's three phases (the paper's Fig. 2c): column, label, line style
+PHASE_ENERGIES = (("energy_plus", "(+) helix", ":"), ("energy_minus", "(−) helix", "-."),
+                  ("energy_mixed", "mixed (+/−)", "--"))
+
+
 def plot_energy(case, tables: dict, out: Path) -> Path:
-    """Stored energy against n along the unwinding for the three models."""
+    """Stored energy against n along the unwinding for the three models, with the
+    biphasic model's energy of each phase where that phase exists (the paper's Fig. 2c:
+    the physical state is the lowest)."""
     g = case.geometry
     z_final = case.protocol.waypoints(g)[-1][1] * g.length
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    b = tables.get("biphasic")
+    if b is not None:
+        rows = unwinding_rows(b, z_final)
+        for column, label, ls in PHASE_ENERGIES:
+            if column in b and rows.size and np.isfinite(b[column][rows]).any():
+                ax.plot(b["n"][rows], b[column][rows], color="0.45", lw=0.9, ls=ls,
+                        label=f"biphasic, {label}")
     for key, t, rows in _model_rows(tables, z_final, "energy"):
         ax.plot(t["n"][rows], t["energy"][rows], **STYLE[key])
         _mark_events(ax, t, rows, "energy", STYLE[key]["color"])

@@ -388,7 +388,9 @@ _CAPTIONS = {
                  "▲ absorption), at the state after the snap.",
     "chirality.png": "α (fraction of the rod with its natural handedness) and the "
                      "perversion's position s/L against n.",
-    "energy.png": "Stored elastic energy against n for the three models.",
+    "energy.png": "Stored elastic energy against n for the three models, with the "
+                  "biphasic model's energy of each phase where it exists (the paper's "
+                  "Fig. 2c: the physical state is the lowest).",
     "phase_diagram_models.png": "Phase diagram (n/n0, z/L): biphasic boundaries of the "
                                 "mixed state, with the FE's and the rod model's injection "
                                 "and absorption points.",
