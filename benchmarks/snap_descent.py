@@ -58,9 +58,12 @@ class _Snapped(Exception):
     pass
 
 
-def _rod(run: Path, softest_bulk_ratio: float = 20.0):
+def _rod(run: Path, softest_bulk_ratio: float | None = None):
+    """The case of RUN and its FE rod (one kernel thread); the chain's softest stage is
+    the case's [solver] snap_softest_bulk_ratio unless given."""
     case = load_case(run / "case.toml")
-
+    if softest_bulk_ratio is None:
+        softest_bulk_ratio = case.solver.snap_softest_bulk_ratio
     rod_mesh = load_or_build_mesh(case, run / "mesh", print)
     model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
                   threads=1, softest_bulk_ratio=softest_bulk_ratio)
