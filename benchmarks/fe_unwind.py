@@ -5,7 +5,6 @@ follower: wall time, steps, Newton iterations, and where the time goes.
                                    [--save FILE] [--steps] [--max-steps K] [--stop-n N]
                                    [--linear-solver auto|superlu|pardiso] [--threads K]
                                    [--no-soft-split] [--fast-iterations K] [--fast-only]
-                                   [--soft-linear-retry]
 
 CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
 the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
@@ -21,7 +20,7 @@ control's growth threshold (measured on the ci rod's (−) branch, 47 steps from
 at n = −1.08: 6 → 355 iterations, 2 cuts; 10 → 343 iterations, 13 cuts: longer steps
 fail more often, the steps are held by Newton's reach, not the threshold); --fast-only
 turns PathControls.step_cost off (the step control before 2026-12-14: a slow step keeps
-its length); --soft-linear-retry turns PathControls.soft_linear_retry on. Ctrl-C
+its length). Ctrl-C
 prints the figures so far. Nothing is written; asserts nothing (the physics checks are in tests/).
 
 Buckets (wall seconds, inclusive of what they call): energy / gradient / tangent
@@ -122,10 +121,6 @@ def main() -> None:
                     "at most this many iterations makes the next one bigger)")
     ap.add_argument("--fast-only", action="store_true",
                     help="PathControls.step_cost = False: only a fast step grows")
-    ap.add_argument("--soft-linear-retry", action="store_true",
-                    help="PathControls.soft_linear_retry = True: from a soft state, a "
-                    "step failed from the quadratic predictor is tried from the linear "
-                    "one at the same length")
     args = ap.parse_args()
 
     from solver.run import load_or_build_mesh
@@ -163,8 +158,7 @@ def main() -> None:
 
     try:
         overrides = {"soft_mode_split": not args.no_soft_split,
-                     "step_cost": not args.fast_only,
-                     "soft_linear_retry": args.soft_linear_retry}
+                     "step_cost": not args.fast_only}
         if args.fast_iterations is not None:
             overrides["fast_iterations"] = args.fast_iterations
         controls = controls_from_case(case, **overrides)

@@ -132,12 +132,6 @@ class PathControls:
                                         steps overshot the valleys of a snap and the
                                         trust region shrank after each (measured by
                                         benchmarks/snap_descent.py, README).
-    soft_linear_retry                   from a state with a soft mode, a step that
-                                        failed from the quadratic predictor is tried
-                                        again at the same length from the linear one,
-                                        which then serves the rest of the step's cuts;
-                                        off: only a step at the locate length is (see
-                                        _advance).
     newton                              nonlinear solver settings.
     """
 
@@ -161,7 +155,6 @@ class PathControls:
     descent_corrector: int = 30
     soft_mode_split: bool = True
     snap_extrapolate: bool = False
-    soft_linear_retry: bool = False
     newton: NewtonControls = field(
         default_factory=lambda: NewtonControls(stall_iterations=STALL_ITERATIONS))
 
@@ -649,8 +642,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                 deliver(_record(model, new, res.iterations, step_len, cuts, "", None))
                 return new
             failure = "unstable"
-        if (stability and failure == "newton" and soft
-                and (step_len <= locate or controls.soft_linear_retry)
+        if (stability and failure == "newton" and soft and step_len <= locate
                 and predicting.predictor == "quadratic" and state.x_previous is not None):
             # before a snap from a soft state, the same step once more from the linear
             # predictor: the quadratic one extrapolates the last step's motion along the
