@@ -5,6 +5,7 @@ follower: wall time, steps, Newton iterations, and where the time goes.
                                    [--save FILE] [--steps] [--max-steps K] [--stop-n N]
                                    [--linear-solver auto|superlu|pardiso] [--threads K]
                                    [--no-soft-split] [--fast-iterations K] [--fast-only]
+                                   [--soft-ratio R]
 
 CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
 the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
@@ -20,7 +21,7 @@ control's growth threshold (measured on the ci rod's (−) branch, 47 steps from
 at n = −1.08: 6 → 355 iterations, 2 cuts; 10 → 343 iterations, 13 cuts: longer steps
 fail more often, the steps are held by Newton's reach, not the threshold); --fast-only
 turns PathControls.step_cost off (the step control before 2026-12-14: a slow step keeps
-its length). Ctrl-C
+its length); --soft-ratio sets PathControls.soft_ratio. Ctrl-C
 prints the figures so far. Nothing is written; asserts nothing (the physics checks are in tests/).
 
 Buckets (wall seconds, inclusive of what they call): energy / gradient / tangent
@@ -121,6 +122,9 @@ def main() -> None:
                     "at most this many iterations makes the next one bigger)")
     ap.add_argument("--fast-only", action="store_true",
                     help="PathControls.step_cost = False: only a fast step grows")
+    ap.add_argument("--soft-ratio", type=float,
+                    help="override PathControls.soft_ratio (a state is soft when "
+                    "λ1 < soft_ratio·λ2)")
     args = ap.parse_args()
 
     from solver.run import load_or_build_mesh
@@ -159,6 +163,8 @@ def main() -> None:
     try:
         overrides = {"soft_mode_split": not args.no_soft_split,
                      "step_cost": not args.fast_only}
+        if args.soft_ratio is not None:
+            overrides["soft_ratio"] = args.soft_ratio
         if args.fast_iterations is not None:
             overrides["fast_iterations"] = args.fast_iterations
         controls = controls_from_case(case, **overrides)

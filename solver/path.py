@@ -122,6 +122,22 @@ class PathControls:
                                         (solver.newton.minimize_energy) gets this many
                                         iterations from the same predictor before the
                                         step is cut; 0: cut at once (see _correct).
+    soft_ratio                          a state's lowest mode is soft when
+                                        0 < λ1 < soft_ratio·λ2 (_soft): its steps are
+                                        corrected by the split and the descent first.
+                                        Why 0.05, not 0.01 (before 2026-12-14): past
+                                        fig2-z088's absorption (default mesh) λ1/λ2
+                                        went 0.021 → 0.003 → 0.011 → 0.053 (λ2 ≈
+                                        2.3e-7 N/mm), and where it was above 0.01
+                                        plain Newton failed (4 cuts of 20 iterations,
+                                        then a fold 'snap' releasing ~1e-6 N·mm). From
+                                        its state 460, side by side: 0.01 reached
+                                        n = −4.0348 in 6 steps, 215 iterations, 438 s;
+                                        0.05 reached −4.0619 in 6 steps, 119
+                                        iterations, 454 s, no snap. The ci rod's whole
+                                        protocol: 1 505 → 1 476 iterations, 224 → 233 s;
+                                        the Kirchhoff rod's (fig3): 5 809 → 4 578, 77
+                                        → 67 s; the same events.
     soft_mode_split                     from a state with a soft mode, try the split
                                         corrector (solver.newton.soft_mode_solve)
                                         before the descent (see _correct).
@@ -153,6 +169,7 @@ class PathControls:
     release_tolerance: float = 1e-9
     segment_max_steps: tuple = ()
     descent_corrector: int = 30
+    soft_ratio: float = 5e-2
     soft_mode_split: bool = True
     snap_extrapolate: bool = False
     newton: NewtonControls = field(
@@ -171,6 +188,8 @@ class PathControls:
                 f"predictor '{self.predictor}': allowed 'quadratic', 'linear', 'none'")
         if self.n_scale <= 0 or self.z_scale <= 0:
             raise ValueError("n_scale and z_scale must be > 0")
+        if not 0 < self.soft_ratio < 1:
+            raise ValueError(f"soft_ratio must be in (0, 1), got {self.soft_ratio}")
         if self.descent_corrector < 0:
             raise ValueError(f"descent_corrector must be >= 0, got {self.descent_corrector}")
         if any(not cap >= self.min_step for cap in self.segment_max_steps):
@@ -616,7 +635,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         n_new, z_new = segments.point(stage, arc_new)
         y = _predict(model, state, stage, arc_new, n_new, z_new, segments, predicting,
                      blocks)
-        soft = _soft(state.lin)
+        soft = _soft(state.lin, controls.soft_ratio)
         split = soft and controls.soft_mode_split
         res = _correct(model, y, controls, linear_solver, blocks, soft,
                        _soft_mode(state.lin) if split else None, length_scale,
@@ -717,16 +736,12 @@ def _next_step(state: _State, step_len: float, iterations: int, cuts: int, same:
     return state.h
 
 
-#: a state whose lowest eigenvalue is below this fraction of the next has a soft mode
-SOFT_RATIO = 1e-2
-
-
-def _soft(lin: Linearisation | None) -> bool:
-    """Is the lowest mode of the state soft: 0 < λ1 < SOFT_RATIO·λ2?"""
+def _soft(lin: Linearisation | None, ratio: float) -> bool:
+    """Is the lowest mode of the state soft: 0 < λ1 < ratio·λ2?"""
     if lin is None or lin.eigenvalues.size < 2:
         return False
     lam1, lam2 = float(lin.eigenvalues[0]), float(lin.eigenvalues[1])
-    return 0.0 < lam1 < SOFT_RATIO * lam2
+    return 0.0 < lam1 < ratio * lam2
 
 
 def _soft_mode(lin: Linearisation) -> tuple[np.ndarray, float] | None:

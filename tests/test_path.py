@@ -834,6 +834,35 @@ def test_a_soft_step_retries_from_the_linear_predictor_before_it_snaps(monkeypat
     assert used[:3] == ["first", "quadratic", "linear"] and used[3:] == ["quadratic"]
 
 
+@pytest.mark.parametrize("soft_ratio,soft", [(1e-2, False), (5e-2, True)])
+def test_a_mode_is_soft_below_soft_ratio_of_the_next(monkeypatch, soft_ratio, soft):
+    """PathControls.soft_ratio decides which states' steps get the soft-mode correctors:
+    SoftQuartic with ε = 0.02 has λ1 ≈ 0.02 against λ2 ≈ 1 at its natural state, soft
+    for a ratio of 0.05 and not for 0.01. (On the default-mesh fig2-z088 rod past its
+    absorption λ1/λ2 went 0.021 → 0.003 → 0.0107 → 0.053 from n = −3.959 to −4.152,
+    and Newton failed its steps where the ratio was above 0.01.)"""
+    import solver.path as path
+
+    seen, correct = [], path._correct
+
+    def recording_correct(model, y, controls, linear_solver, blocks, soft_, *a, **kw):
+        seen.append(soft_)
+        return correct(model, y, controls, linear_solver, blocks, soft_, *a, **kw)
+
+    monkeypatch.setattr(path, "_correct", recording_correct)
+    m = SoftQuartic(eps=2e-2)
+    controls = PathControls(initial_step=1e-3, min_step=1e-6, max_step=1e-3,
+                            soft_ratio=soft_ratio)
+    result, _ = _run(m, [(0.0, 0.0), (1e-3, 0.0)], controls)
+    assert result.completed and seen and seen[0] is soft
+
+
+def test_soft_ratio_is_a_fraction():
+    for bad in (0.0, 1.0, -0.1):
+        with pytest.raises(ValueError, match="soft_ratio"):
+            PathControls(soft_ratio=bad)
+
+
 class _Interrupted(Exception):
     pass
 
