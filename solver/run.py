@@ -200,6 +200,7 @@ class DescentFile(DescentStore):
     def save_stage(self, step, n, z, it):
         # a softer stage's iterate, with its chain's start: two dof vectors
         self._write({"x": it.x, "y": it.y, "first": int(it.first), "stage": int(it.stage),
+                     "labels": np.array(it.labels, dtype=str),
                      "step": int(step), "n": float(n), "z": float(z)})
 
     def _write(self, arrays):
@@ -231,8 +232,10 @@ class DescentFile(DescentStore):
         d = self._read()
         if d is None or "stage" not in d:
             return None
+        # files written before 2026-12-14 have no labels: their chain is taken as it is
+        labels = tuple(str(v) for v in d["labels"]) if "labels" in d else ()
         it = StageIterate(int(d["first"]), int(d["stage"]), np.asarray(d["x"], dtype=float),
-                          np.asarray(d["y"], dtype=float))
+                          np.asarray(d["y"], dtype=float), labels)
         super().save_stage(int(d["step"]), float(d["n"]), float(d["z"]), it)
         return super().load_stage(step, n, z, n_dofs)
 

@@ -171,12 +171,15 @@ class StageIterate:
     resume the chain there: ``first`` the chain's softest stage and ``stage`` this
     iterate's (indices into the model's ``volumetric_continuation()``), ``x`` its dofs,
     ``y`` the chain's start (the true energy the chain must end below is E(y), and the
-    retries without the softest stage start from it)."""
+    retries without the softest stage start from it); ``labels`` the chain's stage
+    labels when it was saved (e.g. "K/μ=20"), so that a chain that changed since
+    ([solver] snap_softest_bulk_ratio) is not resumed at the wrong stage."""
 
     first: int
     stage: int
     x: np.ndarray
     y: np.ndarray
+    labels: tuple[str, ...] = ()
 
 
 @dataclass
@@ -289,8 +292,13 @@ def _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
     session could keep)."""
     stages = getattr(model, "volumetric_continuation", None)
     stages = stages() if stages is not None else []
+    labels = tuple(str(getattr(st, "label", "")) for st in stages)
     if resume is not None:
         y = resume.y
+        if resume.labels and resume.labels != labels:
+            # the chain changed since the save: its stage indices mean other rods, so the
+            # whole chain runs again from the saved start y (the snap's relaxed state)
+            resume = None
     e_y = float(model.energy(y))
     noise = 1e-10 * abs(e_y)
 
@@ -307,7 +315,7 @@ def _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
             if on_progress is not None:
                 on_progress(label, e)
             if on_stage is not None:
-                on_stage(StageIterate(first, i, x, y))
+                on_stage(StageIterate(first, i, x, y, labels))
 
         return accepted
 

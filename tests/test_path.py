@@ -1147,6 +1147,39 @@ def test_a_snap_interrupted_inside_a_softer_stage_resumes_there():
     assert later.iterations < resumed.iterations
 
 
+def test_a_stage_iterate_of_another_chain_restarts_the_chain_from_its_start(monkeypatch):
+    """A StageIterate carries its chain's stage labels: resumed into the same chain, its
+    stage's descent starts from its x; into a chain that changed since (here the ring's
+    stages 1e2, 1e3 became 1e3 alone, as [solver] snap_softest_bulk_ratio = 200 did to
+    K/μ = 20, 200), its stage index would name another rod, so the chain starts again
+    from its y. Both end at the bottom. (Without the labels' test the second run's first
+    descent, at k = 1e3 as well, would start from x.)"""
+    import solver.stability as stability
+    from solver.stability import StageIterate, snap_to_stable
+
+    starts, minimize = [], stability.minimize_energy
+
+    def recording(model, x, *args, **kwargs):
+        starts.append((model.k, np.array(x, dtype=float)))
+        return minimize(model, x, *args, **kwargs)
+
+    monkeypatch.setattr(stability, "minimize_energy", recording)
+    start = np.array([math.sin(1e-3), math.cos(1e-3), 0.0])
+    bottom = np.array([0.0, -1.0 - 1.0 / 1e4, 0.0])
+    blocks = FreeBlocks(3, np.array([2]))
+    y = np.array([math.sin(0.3), math.cos(0.3), 0.0])
+    x_mid = np.array([math.sin(1.0), math.cos(1.0), 0.0])
+    saved = StageIterate(0, 1, x_mid, y, ("", ""))  # StiffRing's stages have no label
+    for stages, first_start in (((1e2, 1e3), x_mid), ((1e3,), y)):
+        starts.clear()
+        ring = StiffRing(stages=stages)
+        out = snap_to_stable(ring, start, None, math.nan, blocks,
+                             NewtonControls(tolerance=1e-10), 1e-3, "superlu",
+                             resume_stage=saved)
+        assert out is not None and np.max(np.abs(out.x - bottom)) < 1e-9
+        assert starts[0][0] == 1e3 and np.array_equal(starts[0][1], first_start)
+
+
 def test_the_softer_stages_iterates_reach_the_progress_callback_and_never_the_store():
     """A stage's iterates lie above E(y) on the true model (its volumes are a softer
     rod's), so a resumed snap must not start from them: they go to ``on_progress`` with

@@ -256,11 +256,12 @@ def test_descent_file_saves_at_most_once_per_interval_and_is_removed_after_the_s
 
     staged = DescentFile(path, interval=0.0)
     staged.save(7, 1.25, 30.0, x)
-    staged.save_stage(7, 1.25, 30.0, StageIterate(0, 1, x + 2.0, x + 3.0))
+    staged.save_stage(7, 1.25, 30.0, StageIterate(0, 1, x + 2.0, x + 3.0,
+                                                  ("K/μ=20", "K/μ=200")))
     back = DescentFile(path)
     assert back.load(7, 1.25, 30.0, 6) is None
     it = back.load_stage(7, 1.25, 30.0, 6)
-    assert (it.first, it.stage) == (0, 1)
+    assert (it.first, it.stage, it.labels) == (0, 1, ("K/μ=20", "K/μ=200"))
     assert np.array_equal(it.x, x + 2.0) and np.array_equal(it.y, x + 3.0)
     assert back.load_stage(8, 1.25, 30.0, 6) is None
     assert DescentFile(path).load_stage(7, 1.25, 30.0, 5) is None
