@@ -175,6 +175,10 @@ class DirectSolver:
         self.profile = profile
         self._pardiso = None
         self.fallbacks = 0  # matrices PARDISO handed to SuperLU
+        # patterns found too wide for the banded LU ('auto'): their bandwidth is not
+        # measured again (0.14 s a factorisation of the 78 k-dof tangent, 15.6 s of the
+        # 99 s of factorisations in the cProfile of newton.bordered_matrix's docstring)
+        self._wide: list[tuple[np.ndarray, np.ndarray]] = []
         if method == "pardiso" or (method == "auto" and pardiso_available()):
             self._pardiso = PardisoLDLT()
 
@@ -187,16 +191,23 @@ class DirectSolver:
 
     def _factorize(self, matrix: sp.spmatrix) -> Factor:
         a = sp.csr_matrix(matrix)
-        if self.method == "auto":
+        if self.method == "auto" and not self._known_wide(a):
             banded = _banded_if_narrow(a)
             if banded is not None:
                 return banded
+            self._wide = [*self._wide[-1:], (a.indptr.copy(), a.indices.copy())]
         if self._pardiso is not None:
             factor = self._pardiso.factorize(a)
             if factor is not None:
                 return factor
             self.fallbacks += 1
         return _superlu(a)
+
+    def _known_wide(self, a: sp.csr_matrix) -> bool:
+        """Is ``a``'s pattern one of the last two found too wide for the banded LU?"""
+        return any(p.shape == a.indptr.shape and i.shape == a.indices.shape
+                   and np.array_equal(p, a.indptr) and np.array_equal(i, a.indices)
+                   for p, i in self._wide)
 
     @property
     def counts(self) -> dict[str, int]:

@@ -123,6 +123,33 @@ class NewtonResult:
         return self.reason == "stagnated"
 
 
+def bordered_matrix(h: sp.spmatrix, d: np.ndarray) -> sp.csr_matrix:
+    """[[H, d], [dᵀ, 0]] as CSR, the zero corner stored explicitly (PARDISO's symmetric
+    LDLᵀ needs every diagonal entry in the pattern; SuperLU on this matrix, one dense row
+    and column, filled > 20 GB on the 78 k-dof rod and was killed). The same matrix as
+    ``sp.bmat([[H, d], [dᵀ, 0]])`` (zeros of d not stored), built by inserting one entry
+    at the end of each row instead. cProfile of `benchmarks/fe_unwind.py
+    /work/runs/fig2-z082 --frame /work/runs/fig2-z082:505 --max-steps 4 --threads 1`
+    (its soft stretch, 79 bordered tangents in 4 steps): sp.bmat 45.3 s of 350 s; this,
+    in a run where the element kernels took 0.51 of the time they had there, 14.1 s
+    (23 s at that speed)."""
+    h = sp.csr_matrix(h)
+    if not h.has_canonical_format:
+        h = h.copy()
+        h.sum_duplicates()
+    n = h.shape[0]
+    d = np.asarray(d, dtype=float)
+    nz = np.flatnonzero(d)
+    ends = h.indptr[1:][nz]  # each such row's new entry goes after its last one
+    indices = np.concatenate([np.insert(h.indices, ends, n), nz, [n]])
+    data = np.concatenate([np.insert(h.data, ends, d[nz]), d[nz], [0.0]])
+    per_row = np.diff(h.indptr)
+    per_row[nz] += 1
+    indptr = np.concatenate([[0], np.cumsum(per_row), [per_row.sum() + nz.size + 1]])
+    return sp.csr_matrix((data, indices.astype(h.indices.dtype, copy=False),
+                          indptr.astype(h.indptr.dtype, copy=False)), shape=(n + 1, n + 1))
+
+
 class FreeBlocks:
     """Split a tangent into its free-free and free-clamped blocks, fast.
 
@@ -578,14 +605,9 @@ def constrained_minimum(
     if not (math.isfinite(e) and np.all(np.isfinite(g))):
         return ConstrainedResult(x, False, 0, e, g, math.nan)
     mu = -float(g[f] @ d) / dd
-    column = sp.csr_matrix(d[:, None])
-    # the zero corner stored explicitly: PARDISO's symmetric LDLᵀ needs every diagonal
-    # entry in the pattern. SuperLU on this matrix (one dense row and column) filled
-    # > 20 GB on the 78 k-dof rod and was killed; PARDISO takes ~1 s (solver/linear.py).
-    corner = sp.csr_matrix(([0.0], ([0], [0])), shape=(1, 1))
 
     def bordered_at(h_ff):
-        return sp.bmat([[h_ff, column], [column.T, corner]], format="csr")
+        return bordered_matrix(h_ff, d)
 
     def second_derivative(h_ff) -> float:
         # differentiating g_f + μd = 0 and d·x_f = offset·|d|² in the offset:

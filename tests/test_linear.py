@@ -169,3 +169,33 @@ def test_a_nonsymmetric_matrix_is_not_given_to_the_symmetric_solver():
     assert factor.method == "superlu" and solver.counts["fallbacks"] == 1
     b = np.ones(a.shape[0])
     assert np.abs(a @ factor.solve(b) - b).max() < 1e-10
+
+
+def test_the_direct_solver_measures_a_wide_patterns_bandwidth_once(monkeypatch):
+    """'auto' remembers the patterns it found too wide for the banded LU (measuring the
+    bandwidth cost 0.14 s of each ~0.9 s factorisation of the 78 k-dof tangent): the
+    same pattern with other numbers is not measured again and solves as before; a banded
+    matrix still gets the banded LU, and a new wide pattern is measured."""
+    import solver.linear as linear
+
+    calls = []
+    measure = linear.half_bandwidths
+
+    def counting(a):
+        calls.append(a.shape)
+        return measure(a)
+
+    monkeypatch.setattr(linear, "half_bandwidths", counting)
+    solver = linear.DirectSolver("auto")
+    wide = sp.random(200, 200, density=0.05, random_state=3, format="csr")
+    wide = (wide + wide.T + sp.identity(200) * 20.0).tocsr()
+    b = np.arange(200.0)
+    for scale in (1.0, 2.0, 3.0):
+        factor = solver.factorize(wide * scale)
+        assert factor.method != "banded"
+        assert np.abs((wide * scale) @ factor.solve(b) - b).max() < 1e-9
+    assert len(calls) == 1
+    assert solver.factorize(_banded_matrix()).method == "banded" and len(calls) == 2
+    other = (wide + sp.random(200, 200, density=0.01, random_state=4) * 0.1).tocsr()
+    solver.factorize(other + other.T)
+    assert len(calls) == 3

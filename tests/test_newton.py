@@ -15,6 +15,7 @@ from test_path import Chain, Column, column_exact
 from solver.newton import (
     FreeBlocks,
     NewtonControls,
+    bordered_matrix,
     minimize_energy,
     newton_solve,
     set_clamps,
@@ -424,3 +425,27 @@ def test_soft_mode_solve_gives_up_within_its_budget():
     assert not res.converged
     assert SOFT_MODE_BUDGET * 5 <= res.iterations <= SOFT_MODE_BUDGET * 5 + 5
     assert res.x[0] > 1.0  # it went the right way, 0.5 a round
+
+
+@pytest.mark.parametrize("n", [1, 7, 120])
+def test_the_bordered_matrix_is_bmats(n):
+    """bordered_matrix(H, d) = sp.bmat([[H, d], [dᵀ, 0]]) entry for entry, pattern and
+    order included (zeros of d not stored, the zero corner stored), also from a
+    non-canonical H (duplicates summed)."""
+    rng = np.random.default_rng(n)
+    h = sp.random(n, n, density=0.3, random_state=n, format="coo")
+    h = sp.coo_matrix((np.r_[h.data, 1.0], (np.r_[h.row, 0], np.r_[h.col, 0])),
+                      shape=(n, n)).tocsr()  # a duplicate at (0, 0) when h has one there
+    h = h + h.T
+    d = rng.standard_normal(n)
+    d[rng.random(n) < 0.3] = 0.0
+    ref = sp.bmat([[h, sp.csr_matrix(d[:, None])],
+                   [sp.csr_matrix(d[None, :]), sp.csr_matrix(([0.0], ([0], [0])), shape=(1, 1))]],
+                  format="csr")
+    ref.sort_indices()
+    got = bordered_matrix(h, d)
+    assert got.shape == (n + 1, n + 1)
+    assert np.array_equal(got.indptr, ref.indptr) and np.array_equal(got.indices, ref.indices)
+    assert np.array_equal(got.data, ref.data)
+    # the corner is in the pattern (PARDISO needs the whole diagonal), holding 0
+    assert got.indices[got.indptr[n + 1] - 1] == n and got.data[got.indptr[n + 1] - 1] == 0.0
