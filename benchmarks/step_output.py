@@ -47,24 +47,28 @@ def _best(fn, repeat: int) -> float:
     return min(times)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run", type=Path)
-    ap.add_argument("step", type=int)
-    ap.add_argument("--repeat", type=int, default=3)
-    args = ap.parse_args()
+def _state(run: Path, step: int):
+    """(case, mesh, rod with the case's kernel threads, start record) of state STEP."""
+    case = load_case(run / "case.toml")
+    rod_mesh = load_or_build_mesh(case, run / "mesh", print)
+    model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
+                  threads=kernel_threads(case.solver.threads))
+    return case, rod_mesh, model, _record_from_frame(case, str(run), str(step))
 
+
+def main() -> None:
     from mesh.rodgeometry import section_stations
     from solver.frames import FrameWriter
     from solver.output import write_checkpoint
     from solver.tractions import clamp_traction_loads
 
-    case = load_case(args.run / "case.toml")
-    rod_mesh = load_or_build_mesh(case, args.run / "mesh", print)
-    threads = kernel_threads(case.solver.threads)
-    model = FERod(rod_mesh, case.geometry, case.material, case.solver.quadrature_order,
-                  threads=threads)
-    record = _record_from_frame(case, str(args.run), str(args.step))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path, help="a run directory with frames")
+    ap.add_argument("step", type=int, help="a state of it")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many")
+    args = ap.parse_args()
+    case, rod_mesh, model, record = _state(args.run, args.step)
+    threads = model.threads
     x = record.x
     stations = section_stations(rod_mesh)
     chirality = model.chirality(x)
