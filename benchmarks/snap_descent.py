@@ -6,6 +6,7 @@ Prints figures; asserts nothing.
     python benchmarks/snap_descent.py stage RUN_DIR DESCENT_NPZ [--iterations K]
     python benchmarks/snap_descent.py rod CASE_DIR
     python benchmarks/snap_descent.py chain RUN_DIR STEP [--softest 20 200 ...]
+    python benchmarks/snap_descent.py seed RUN_DIR STEP
 
 ``snap``: from state STEP of a finished `helixfem solve` in RUN_DIR (e.g. a run of
 cases/ci and the state before its injection) the follower runs to the snap once per
@@ -25,6 +26,9 @@ largest torque difference between the two runs.
 ``chain``: as ``snap``, once per K/μ of the chain's softest stage (FERod
 softest_bulk_ratio; 20 is the default, a value at or above the rod's own K/μ/2 descends
 the rod alone); printed as ``snap``.
+
+``seed``: as ``snap``, with and without the Kirchhoff rod's state beyond the event as the
+descent's start (kirchhoff.seed); printed as ``snap``, plus the rod's own wall time.
 """
 
 from __future__ import annotations
@@ -86,7 +90,20 @@ def chain(run: Path, step: int, softest: list[float]) -> None:
         print(f"{'':>12}  (softer stages: {stages})", flush=True)
 
 
-def _snap_once(name: str, case, model, run: Path, step: int, controls) -> None:
+def seed(run: Path, step: int) -> None:
+    from kirchhoff.seed import rod_seeds
+
+    case, model = _rod(run)
+    controls = controls_from_case(case)
+    _snap_once("descent", case, model, run, step, controls)
+    snap_seed, seeds = rod_seeds(case, model.rod_mesh)
+    _snap_once("rod seed", case, model, run, step, controls, snap_seed)
+    print(f"{'':>12}  (the Kirchhoff rod: {len(seeds.records)} states, "
+          f"{seeds.wall_time:.1f} s)", flush=True)
+
+
+def _snap_once(name: str, case, model, run: Path, step: int, controls,
+               snap_seed=None) -> None:
     start = _record_from_frame(case, str(run), str(step))
     got = []
 
@@ -99,7 +116,7 @@ def _snap_once(name: str, case, model, run: Path, step: int, controls) -> None:
     try:
         follow_path(model, waypoints_from_case(case), controls, on_step=on_step,
                     start=start, linear_solver=DirectSolver(case.solver.linear_solver),
-                    stability=True, keep_states=False)
+                    stability=True, keep_states=False, snap_seed=snap_seed)
         raise SystemExit(f"no snap after state {step}")
     except _Snapped:
         r = got[-1]
@@ -107,7 +124,8 @@ def _snap_once(name: str, case, model, run: Path, step: int, controls) -> None:
           f"{r.event_info['descent_iterations']} descent iterations, "
           f"{time.perf_counter() - t:.1f} s to the snap's end; E after "
           f"{r.energy:.10g} N·mm, M after {r.loads.torque:.8g} N·mm, "
-          f"alpha {r.event_info.get('alpha_after', float('nan')):.4f}", flush=True)
+          f"alpha {r.event_info.get('alpha_after', float('nan')):.4f}, "
+          f"seed '{r.event_info.get('seed', '')}'", flush=True)
 
 
 def stage(run: Path, descent_npz: Path, iterations: int) -> None:
@@ -179,9 +197,14 @@ def main() -> None:
     d.add_argument("run", type=Path)
     d.add_argument("step", type=int)
     d.add_argument("--softest", type=float, nargs="+", default=[20.0, 200.0])
+    e = sub.add_parser("seed")
+    e.add_argument("run", type=Path)
+    e.add_argument("step", type=int)
     args = ap.parse_args()
     if args.what == "snap":
         snap(args.run, args.step)
+    elif args.what == "seed":
+        seed(args.run, args.step)
     elif args.what == "chain":
         chain(args.run, args.step, args.softest)
     elif args.what == "stage":

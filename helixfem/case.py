@@ -270,6 +270,13 @@ class SolverSpec:
         "and K/μ = 200 alone carried each (fig2-z082's in its second round); on the ci rod "
         "20 is the faster start (166 against 237 iterations, the same minimum)",
         check=lambda x: 1 <= x <= 1e6, allowed="a number in [1, 1e6]")
+    snap_seed: str = _key(
+        "rod",
+        "start of a snap's descent: 'rod', the Kirchhoff rod's state beyond the same event "
+        "carried onto the mesh (kirchhoff.seed), kept where its descent ends stable, below "
+        "the snap's start and with another perversion count, else the descent from the "
+        "critical state; 'none', that descent alone",
+        check=lambda x: x in ("rod", "none"), allowed="'rod' or 'none'")
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,13 @@ from solver.newton import (
     set_clamps,
     soft_mode_solve,
 )
-from solver.stability import Linearisation, classify_event, linearise, snap_to_stable
+from solver.stability import (
+    Linearisation,
+    classify_event,
+    descend_from_seed,
+    linearise,
+    snap_to_stable,
+)
 
 __all__ = [
     "DescentStore",
@@ -455,6 +461,7 @@ def follow_path(
     progress: Callable[[StepRecord], None] | None = None,
     keep_states: bool = True,
     descent_store: DescentStore | None = None,
+    snap_seed: Callable[[int, float, float, int], np.ndarray | None] | None = None,
 ) -> PathResult:
     """Follow the stable equilibria of ``model`` along ``waypoints_nz`` [(n, z mm), ...].
 
@@ -467,6 +474,12 @@ def follow_path(
     Raises PathError (with the records so far) when the step falls below min_step.
     ``descent_store`` keeps the progress of a snap's energy descent (see DescentStore),
     so that a run interrupted during a long snap resumes near where it stopped.
+    ``snap_seed(stage, n, z, perversions)``, if given, is asked at each snap for a start
+    of the descent at (n, z) with another perversion count than the state before (a dof
+    vector, e.g. the Kirchhoff rod's state carried onto the mesh, kirchhoff.seed) or
+    None; a seed's descent is kept only where it ends stable, below the snap's start and
+    with another count (solver.stability.descend_from_seed), else the snap descends from
+    the critical state as without it.
     """
     controls = replace(
         controls, locate_tolerance=max(controls.locate_tolerance, controls.min_step)
@@ -541,7 +554,8 @@ def follow_path(
             state.x_previous, state.arc_previous = None, math.nan  # new direction
             continue
         state = _advance(model, state, segments, controls, blocks, linear_solver, stability,
-                         amplitude, lin_at, deliver, result, descent_store, length_scale)
+                         amplitude, lin_at, deliver, result, descent_store, length_scale,
+                         snap_seed)
     result.completed = True
     return result
 
@@ -617,7 +631,8 @@ def _lower_energy(model, y_a: np.ndarray, y_b: np.ndarray) -> np.ndarray:
 
 
 def _advance(model, state, segments, controls, blocks, linear_solver, stability, amplitude,
-             lin_at, deliver, result, store=None, length_scale: float = 1.0) -> _State:
+             lin_at, deliver, result, store=None, length_scale: float = 1.0,
+             snap_seed=None) -> _State:
     """One accepted step (with its cuts, and a snap if the path lost stability).
     length_scale (mm) bounds the soft-mode corrector's moves (_correct)."""
     stage, arc = state.stage, state.arc
@@ -676,7 +691,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         if stability and step_len <= locate:
             snapped = _snap(model, state, res, lin_new, failure, n_new, z_new, arc, arc_new,
                             stage, segments, controls, blocks, linear_solver, amplitude,
-                            store)
+                            store, snap_seed)
             if snapped is not None:
                 new, info = snapped
                 event = classify_event(info["perversions_before"], info["perversions_after"])
@@ -847,7 +862,8 @@ def _no_jump(info: dict, controls: PathControls) -> bool:
 
 
 def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, arc_new,
-          stage, segments, controls, blocks, linear_solver, amplitude, store=None):
+          stage, segments, controls, blocks, linear_solver, amplitude, store=None,
+          snap_seed=None):
     """Descend to a stable state at (n_new, z_new) past a critical point; None if none.
     The event's info has its wall time (s, the descent's; a resumed snap's counts from
     its resumption)."""
@@ -876,7 +892,12 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     if in_stage is not None:
         in_stage = replace(in_stage, x=set_clamps(model, in_stage.x, n_new, z_new),
                            y=set_clamps(model, in_stage.y, n_new, z_new))
-    outcome = snap_to_stable(
+    outcome, seeded, seed_iterations = None, "", 0
+    if snap_seed is not None and saved is None and in_stage is None:
+        outcome, seeded, seed_iterations = _from_seed(model, snap_seed, stage, n_new, z_new,
+                                                      x_from, controls, blocks,
+                                                      linear_solver, store)
+    outcome = outcome or snap_to_stable(
         model, x_from, mode, lin_from.min_eigenvalue, blocks,
         replace(controls.newton, extrapolate=controls.snap_extrapolate), amplitude,
         linear_solver, start=saved,
@@ -920,13 +941,34 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         work=work, work_uncertainty=uncertainty,
         energy_released=e_from + work - outcome.result.energy,
         n_lo=n_lo, z_lo=z_lo, n_hi=n_new, z_hi=z_new,
-        descent_iterations=outcome.iterations, descent_rounds=outcome.rounds,
-        mode_sign=outcome.sign,
+        descent_iterations=outcome.iterations + (0 if seeded == "kept" else seed_iterations),
+        descent_rounds=outcome.rounds,
+        mode_sign=outcome.sign, seed=seeded,
         wall_time=time.perf_counter() - t0,
     )
     new = _State(outcome.x, g_after, outcome.result.energy, outcome.linearisation, stage,
                  arc_new, n_new, z_new, controls.initial_step, state.step + 1)
     return new, info
+
+
+def _from_seed(model, snap_seed, stage, n, z, x_from, controls, blocks, linear_solver,
+               store=None):
+    """(outcome, label, iterations) of the snap from the seed that ``snap_seed`` gives at
+    (n, z): label '' (no seed offered), 'kept', or 'rejected' (its descent was not kept,
+    solver.stability.descend_from_seed; outcome None), and the seed descent's
+    iterations."""
+    before = len(model.chirality(x_from).perversions)
+    seed = snap_seed(stage, n, z, before)
+    if seed is None:
+        return None, "", 0
+    if store is not None:
+        store.note("seed")
+    outcome, iterations = descend_from_seed(
+        model, set_clamps(model, seed, n, z), float(model.energy(x_from)), before, blocks,
+        controls.newton, linear_solver,
+        on_progress=None if store is None else (lambda label, e: store.note(
+            f"seed {label}".strip(), e)))
+    return outcome, ("kept" if outcome is not None else "rejected"), iterations
 
 
 def _record(model, state: _State, iterations: int, step_len: float, cuts: int, event: str,

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg as sla
@@ -344,6 +344,44 @@ def _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
                           on_accept=keep)
     res.iterations += spent
     return res
+
+
+#: descent iterations a seed of a snap may take before it is given up for the descent from
+#: the critical state: a seed in the basin sought converges in tens (see descend_from_seed)
+SEED_ITERATIONS = 200
+
+
+def descend_from_seed(model, seed: np.ndarray, energy_start: float, perversions_before: int,
+                      blocks: FreeBlocks, controls: NewtonControls,
+                      linear_solver: str = "auto", budget: int = SEED_ITERATIONS,
+                      on_progress=None) -> tuple[SnapOutcome | None, int]:
+    """(outcome, iterations) of the energy descent from ``seed``, a start of a snap's
+    descent at the snap's clamps other than the critical state, e.g. the Kirchhoff rod's
+    state beyond the same event carried onto the mesh (kirchhoff.seed). The descent goes
+    through the model's softer stages first, as a snap's does (:func:`_descend`, each
+    with ``budget`` iterations): from the ci rod's seed of its injection 68 iterations in
+    all against 112 on the rod alone, to the same minimum (E = 2.696491576 N·mm; the
+    seed's first iteration already takes E from 29.4 to 2.713, the rest is the crawl
+    along the soft valley where the rod's perversion and the solid's differ).
+
+    The outcome is kept (else None) only if the descent converged within ``budget``
+    iterations to a stable state whose energy is below ``energy_start`` (the energy of
+    the snap's own start at the same clamps: a snap releases energy) and whose number of
+    perversions differs from ``perversions_before``: the seed is meant for the state
+    beyond an event, and a seed that relaxed back to the count before has found the
+    branch the snap leaves. The descent only lowers E from the seed, so what it finds is
+    a minimum of the true rod whatever the seed's own errors."""
+    res = _descend(model, seed, replace(controls, descent_iterations=budget), linear_solver,
+                   blocks, 0.0, None, on_progress)
+    noise = 1e-10 * abs(energy_start)
+    if not (res.converged and res.energy < energy_start - noise):
+        return None, res.iterations
+    if len(model.chirality(res.x).perversions) == perversions_before:
+        return None, res.iterations
+    lin = linearise(model, res.x, blocks, linear_solver, eigen=True)
+    if not lin.stable:
+        return None, res.iterations
+    return SnapOutcome(res.x, res, lin, res.iterations, 0, 1), res.iterations
 
 
 def snap_to_stable(
