@@ -40,12 +40,13 @@ from pathlib import Path
 
 import solver.linear as linear
 import solver.path as path
-from helixfem.case import load_case
+from casemodel.case import load_case
+from solver.fe_case import kernel_threads
 from solver.hyperelastic import FERod
 from solver.output import read_checkpoint, write_checkpoint
 from solver.path import PathError, controls_from_case, follow_path, waypoints_from_case
 from solver.profile import BUCKETS, Profile, profile_evaluations
-from solver.run import kernel_threads, record_from_arrays, record_to_arrays
+from solver.records import record_from_arrays, record_to_arrays
 
 PROFILE = Profile()
 
@@ -127,7 +128,7 @@ def main() -> None:
                     "λ1 < soft_ratio·λ2)")
     args = ap.parse_args()
 
-    from solver.run import load_or_build_mesh
+    from helixfem.solve_stage import load_or_build_mesh
 
     case = load_case(args.case / "case.toml")
     mesh_dir = args.case / "mesh"

@@ -13,7 +13,7 @@ import os
 import tempfile
 import time
 
-from helixfem.case import Geometry, MeshSpec
+from casemodel.case import Geometry, MeshSpec
 from mesh.helix import build_rod_mesh
 from mesh.io import read_rod_mesh, write_mesh
 from mesh.quality import mesh_summary

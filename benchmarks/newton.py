@@ -13,7 +13,7 @@
         The path followed for --steps converged steps from a run's checkpoint, with and
         without the section rotations.
 
-All on the paper's rod (helixfem.case.default_case()) at the MeshSpec defaults unless
+All on the paper's rod (casemodel.case.default_case()) at the MeshSpec defaults unless
 stated. Wall-clock figures depend on the load of the (shared) machine: the load
 average is printed with them.
 """
@@ -31,7 +31,7 @@ import scipy.sparse as sp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from helixfem.case import MeshSpec, default_case  # noqa: E402
+from casemodel.case import MeshSpec, default_case  # noqa: E402
 from mesh.helix import build_rod_mesh  # noqa: E402
 from solver.hyperelastic import FERod  # noqa: E402
 from solver.material import NeoHookean  # noqa: E402
@@ -403,7 +403,7 @@ def bench_floor(args):
     """Residual floor of Newton on a nearly incompressible rod (pitfalls.md: 2.5e-8 N at
     K = 5000 μ with FElupe), with J − 1 from the cancellation-free expansion
     (solver.material.det_minus_one) and, for comparison, from det(F) − 1."""
-    from helixfem.case import Geometry, Material
+    from casemodel.case import Geometry, Material
     from solver import assembly as asm
     from solver import material as mat
     from solver.linear import factorize
@@ -453,10 +453,10 @@ def bench_creep(args):
     import scipy.sparse.linalg as spla
 
     import solver.newton as newton
-    from helixfem.case import load_case
+    from casemodel.case import load_case
+    from helixfem.solve_stage import load_or_build_mesh
     from solver.newton import FreeBlocks, NewtonControls, newton_solve
     from solver.output import read_checkpoint
-    from solver.run import load_or_build_mesh
 
     case = load_case(args.case / "case.toml")
 
@@ -519,10 +519,11 @@ def bench_variants(args):
     iterations, n reached, events and wall time per variant."""
     from dataclasses import replace
 
-    from helixfem.case import load_case
+    from casemodel.case import load_case
+    from helixfem.solve_stage import load_or_build_mesh
     from solver.output import read_checkpoint
     from solver.path import controls_from_case, follow_path, waypoints_from_case
-    from solver.run import load_or_build_mesh, record_from_arrays
+    from solver.records import record_from_arrays
 
     case = load_case(args.case / "case.toml")
 

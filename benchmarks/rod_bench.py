@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from helixfem.case import case_from_dict
+from casemodel.case import case_from_dict
 from kirchhoff.rod import KirchhoffRod
 from solver.newton import NewtonControls
 from solver.path import controls_from_case, follow_path, waypoints_from_case

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from helixfem.case import MeshSpec, default_case  # noqa: E402
+from casemodel.case import MeshSpec, default_case  # noqa: E402
 from kirchhoff.biphasic import BiphasicRod, equilibrium  # noqa: E402
 from mesh.helix import build_rod_mesh  # noqa: E402
 from solver.hyperelastic import FERod  # noqa: E402

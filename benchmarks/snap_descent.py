@@ -44,12 +44,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from fe_unwind import _record_from_frame  # noqa: E402
 
-from helixfem.case import load_case  # noqa: E402
+from casemodel.case import load_case  # noqa: E402
+from helixfem.solve_stage import load_or_build_mesh  # noqa: E402
 from solver.hyperelastic import FERod  # noqa: E402
 from solver.linear import DirectSolver  # noqa: E402
 from solver.newton import FreeBlocks, minimize_energy  # noqa: E402
 from solver.path import controls_from_case, follow_path, waypoints_from_case  # noqa: E402
-from solver.run import load_or_build_mesh  # noqa: E402
 
 SETTINGS = (("extrapolated", True), ("plain LM", False))  # before and since 2026-12-13
 

@@ -25,12 +25,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from fe_unwind import _record_from_frame  # noqa: E402
 
-from helixfem.case import load_case  # noqa: E402
+from casemodel.case import load_case  # noqa: E402
+from helixfem.descent_file import DescentFile  # noqa: E402
+from helixfem.solve_stage import load_or_build_mesh  # noqa: E402
 from solver.hyperelastic import FERod  # noqa: E402
 from solver.linear import DirectSolver  # noqa: E402
 from solver.output import read_checkpoint  # noqa: E402
 from solver.path import controls_from_case, follow_path, waypoints_from_case  # noqa: E402
-from solver.run import DescentFile, load_or_build_mesh  # noqa: E402
 
 
 class _Snapped(Exception):

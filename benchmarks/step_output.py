@@ -1,10 +1,10 @@
 """What a converged state costs besides Newton: the per-state work of `helixfem solve`
-(solver.run's on_step) on one state of a finished run. Prints figures; asserts nothing.
+(helixfem.solve_stage.StateWriter) on one state of a finished run. Prints figures; asserts nothing.
 
     python benchmarks/step_output.py RUN_DIR STEP [--repeat 3]
 
 For the state STEP of RUN_DIR (its VTU frame and history row), best of --repeat (s):
-the handedness (FERod.chirality), the self-contact gap (solver.run.centerline_gap), the
+the handedness (FERod.chirality), the self-contact gap (solver.records.centerline_gap), the
 clamp tractions (solver.tractions.clamp_traction_loads), the frame's fields
 (FERod.fields), the whole VTU frame (solver.frames.FrameWriter.write, into a temporary
 folder), the checkpoint (solver.output.write_checkpoint with x and x_previous), and, for
@@ -31,11 +31,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from fe_unwind import _record_from_frame  # noqa: E402
 
-from helixfem.case import load_case  # noqa: E402
+from casemodel.case import load_case  # noqa: E402
+from helixfem.solve_stage import load_or_build_mesh  # noqa: E402
+from solver.fe_case import kernel_threads  # noqa: E402
 from solver.hyperelastic import FERod  # noqa: E402
 from solver.linear import DirectSolver  # noqa: E402
 from solver.newton import FreeBlocks  # noqa: E402
-from solver.run import centerline_gap, kernel_threads, load_or_build_mesh  # noqa: E402
+from solver.records import centerline_gap  # noqa: E402
 
 
 def _best(fn, repeat: int) -> float:

@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from helixfem.case import case_from_dict  # noqa: E402
+from casemodel.case import case_from_dict  # noqa: E402
 from mesh.helix import build_rod_mesh  # noqa: E402
 from solver.hyperelastic import FERod  # noqa: E402
 from solver.linear import factorize  # noqa: E402

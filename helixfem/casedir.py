@@ -1,52 +1,14 @@
-"""The layout of a case directory (conventions.md) and the checks made before a stage runs."""
+"""The checks made on a case directory before a stage runs (its layout:
+casemodel.layout.CaseDir, docs/outputs.md)."""
 
 from __future__ import annotations
 
 import os
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
 
-from helixfem.case import Case, CaseError, load_case
-
-
-@dataclass(frozen=True)
-class CaseDir:
-    """Paths of one case directory."""
-
-    root: Path
-
-    @property
-    def case_file(self) -> Path:
-        return self.root / "case.toml"
-
-    @property
-    def mesh(self) -> Path:
-        return self.root / "mesh"
-
-    @property
-    def results(self) -> Path:
-        return self.root / "results"
-
-    @property
-    def plots(self) -> Path:
-        return self.root / "plots"
-
-    @property
-    def report(self) -> Path:
-        return self.root / "report.html"
-
-    @property
-    def run_json(self) -> Path:
-        return self.root / "run.json"
-
-    @property
-    def history(self) -> Path:
-        return self.results / "history.csv"
-
-    @property
-    def checkpoint(self) -> Path:
-        return self.results / "checkpoint.npz"
+from casemodel.case import Case, CaseError, load_case
+from casemodel.layout import CaseDir
 
 
 def open_case(path: str | Path) -> tuple[CaseDir, Case]:

@@ -16,14 +16,15 @@ converged step.
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
+from casemodel.case import CaseError
 from helixfem import __version__
-from helixfem.case import CaseError
 
 EXIT_INPUT = 2
 EXIT_FAILED = 1
@@ -37,51 +38,82 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _say(msg: str) -> None:
-    print(msg, flush=True)
+    from helixfem.progress import write_line
+
+    write_line(msg)
+
+
+class _Say(logging.Handler):
+    """The API's messages (logger "helixfem") as the command's lines on stdout."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        _say(record.getMessage())
+
+
+def _show_messages() -> None:
+    log = logging.getLogger("helixfem")
+    if not any(isinstance(h, _Say) for h in log.handlers):
+        log.addHandler(_Say())
+    log.setLevel(logging.INFO)
+    log.propagate = False
 
 
 # ---------------------------------------------------------------------------- stages
+# Each opens the case directory first (open_case), so that a missing, unreadable or
+# read-only one is named as such before the API would create or fill it.
 
 
 def cmd_mesh(case_path: str, overwrite: bool = False) -> int:
-    from helixfem.stages import mesh_stage
+    from helixfem import api
+    from helixfem.casedir import open_case
 
-    mesh_stage(case_path, overwrite=overwrite, say=_say)
+    _, case = open_case(case_path)
+    api.mesh(case, case_path, overwrite=overwrite)
     return 0
 
 
 def cmd_solve(case_path: str, resume: bool, overwrite: bool) -> int:
-    from helixfem.stages import solve_stage
+    from helixfem import api
+    from helixfem.casedir import open_case
 
-    return solve_stage(case_path, resume=resume, overwrite=overwrite, say=_say)
+    _, case = open_case(case_path)
+    try:
+        api.solve(case, case_path, resume=resume, overwrite=overwrite)
+    except api.SolveError:  # the solve said why and where its states are
+        return EXIT_FAILED
+    return 0
 
 
 def cmd_kirchhoff(case_path: str, overwrite: bool) -> int:
-    from helixfem.stages import kirchhoff_stage
+    from helixfem import api
+    from helixfem.casedir import open_case
 
-    kirchhoff_stage(case_path, overwrite=overwrite, say=_say)
+    _, case = open_case(case_path)
+    api.kirchhoff(case, case_path, overwrite=overwrite)
     return 0
 
 
 def cmd_post(case_path: str) -> int:
-    from helixfem.stages import post_stage
+    from helixfem import api
 
-    post_stage(case_path, say=_say)
+    api.post(case_path)
     return 0
 
 
 def cmd_run(case_path: str | None, resume: bool, overwrite: bool) -> int:
+    from helixfem import api
+    from helixfem.casedir import open_case
     from helixfem.stages import new_default_case_dir
 
     if case_path is None:
         case_path = str(new_default_case_dir(Path.cwd()))
         _say(f"default case (the paper's rod) in {case_path}")
-    cmd_mesh(case_path, overwrite=overwrite or resume)
-    code = cmd_solve(case_path, resume=resume, overwrite=overwrite)
-    if code != 0:
-        return code
-    cmd_kirchhoff(case_path, overwrite=True)
-    return cmd_post(case_path)
+    _, case = open_case(case_path)
+    try:
+        api.run(case, case_path, resume=resume, overwrite=overwrite)
+    except api.SolveError:
+        return EXIT_FAILED
+    return 0
 
 
 def cmd_compare(case_paths: list[str], output: str, overwrite: bool) -> int:
@@ -157,6 +189,7 @@ def _terminate(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     t0 = time.monotonic()
+    _show_messages()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     try:

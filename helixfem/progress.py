@@ -1,44 +1,102 @@
-"""A one-line progress bar on stderr: fraction of the path done and the current n, z, M, T."""
+"""The solve's progress bar on stderr (tqdm): the fraction of the path done, its rate and
+the time left, and the state's n, z, M, T (or a snap's descent iterate) after them."""
 
 from __future__ import annotations
 
 import sys
-import time
+from weakref import WeakSet
+
+from tqdm import tqdm
+
+#: percent done, bar, elapsed<left, rate (tqdm gives s/% when below 1 %/s), the values
+BAR_FORMAT = "{desc} {percentage:5.1f}%|{bar:24}| {elapsed}<{remaining}, {rate_fmt}{postfix}"
+
+
+class _TerminalBar(tqdm):
+    # the bar is redrawn on every update: tqdm's monitor thread (which tunes how many
+    # updates to skip) has nothing to do
+    monitor_interval = 0
+
+
+class _LineBar(_TerminalBar):
+    """tqdm on a stream that is not a terminal (a log file, a pipe, CI): each refresh
+    is a whole line, never a carriage return that would pile the states up in one."""
+
+    # kept apart from the terminal bars, so that write_line (tqdm.write) never clears
+    # and redraws a line bar: that would add a line to the log at every message
+    _instances = WeakSet()
+
+    def display(self, msg=None, pos=None):
+        if msg == "":  # tqdm clearing the bar at close: a log keeps its lines
+            return False
+        self.fp.write((str(self) if msg is None else msg) + "\n")
+        self.fp.flush()
+        self.printed = (self.n, self.postfix)
+        return True
 
 
 class ProgressBar:
-    """Redraws one terminal line; on a non-terminal stream prints a line every ``every`` s."""
+    """A tqdm bar of the fraction of the work done, with the current values after it.
 
-    def __init__(self, label: str, stream=None, width: int = 24, every: float = 10.0):
-        self.label = label
-        self.stream = stream if stream is not None else sys.stderr
-        self.width = width
-        self.every = every
-        self.start = time.monotonic()
-        self._last = -1e9
-        self._tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+    On a terminal the line is redrawn in place at most every 0.1 s; on any other stream
+    a line is printed at most every ``every`` seconds, and the last state once more at
+    :meth:`close`.
+
+    Parameters
+    ----------
+    label : str
+        Shown before the bar ("solve").
+    stream : file-like, optional
+        Where the bar goes; ``sys.stderr`` by default.
+    every : float
+        Seconds between two lines on a stream that is not a terminal.
+    initial : float
+        Fraction already done when the bar starts (a resumed run), in [0, 1]: the rate
+        and the time left count from there.
+    enabled : bool
+        False: nothing is shown.
+    """
+
+    def __init__(self, label: str, stream=None, every: float = 10.0, initial: float = 0.0,
+                 enabled: bool = True):
+        stream = stream if stream is not None else sys.stderr
+        tty = hasattr(stream, "isatty") and stream.isatty()
+        cls = _TerminalBar if tty else _LineBar
+        self._bar = cls(total=100.0, initial=100.0 * _clip(initial), desc=label, file=stream,
+                        unit="%", bar_format=BAR_FORMAT, mininterval=0.1 if tty else every,
+                        miniters=0, dynamic_ncols=tty, leave=tty, disable=not enabled)
+        self._tty = tty
 
     def update(self, fraction: float, **values) -> None:
-        """``fraction`` of the work done in [0, 1]; ``values`` shown as name=value."""
-        now = time.monotonic()
-        if not self._tty and now - self._last < self.every and fraction < 1:
+        """Move to ``fraction`` of the work done, in [0, 1], showing ``values`` as
+        name=value (floats to 4 significant digits)."""
+        bar = self._bar
+        if bar.disable:
             return
-        self._last = now
-        fraction = min(max(fraction, 0.0), 1.0)
-        filled = int(round(fraction * self.width))
-        bar = "#" * filled + "-" * (self.width - filled)
-        shown = "  ".join(f"{k}={_fmt(v)}" for k, v in values.items())
-        line = f"{self.label} [{bar}] {100 * fraction:5.1f}%  {shown}  {now - self.start:6.0f}s"
-        if self._tty:
-            self.stream.write("\r\x1b[2K" + line)
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
+        bar.set_postfix_str("  ".join(f"{k}={_fmt(v)}" for k, v in values.items()),
+                            refresh=False)
+        bar.update(100.0 * _clip(fraction) - bar.n)
 
     def close(self) -> None:
-        if self._tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        """End the bar: its last state stays on the screen, or is the log's last line."""
+        bar = self._bar
+        if bar.disable:
+            return
+        if not self._tty and getattr(bar, "printed", None) != (bar.n, bar.postfix):
+            bar.refresh()
+        bar.close()
+
+
+def write_line(message: str, file=None) -> None:
+    """Print one message line (to stdout by default) without breaking a progress bar
+    on the terminal: the bar is cleared first and drawn again below the message."""
+    file = file if file is not None else sys.stdout
+    _TerminalBar.write(message, file=file)
+    file.flush()
+
+
+def _clip(fraction: float) -> float:
+    return min(max(float(fraction), 0.0), 1.0)
 
 
 def _fmt(value) -> str:

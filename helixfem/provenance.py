@@ -13,8 +13,8 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
+from casemodel.case import Case, case_hash, case_to_dict
 from helixfem import __version__
-from helixfem.case import Case, case_hash, case_to_dict
 
 PACKAGES = ("numpy", "scipy", "gmsh", "scikit-fem", "meshio", "pyvista", "vtk",
             "matplotlib", "dask", "distributed", "pypardiso")

@@ -1,7 +1,8 @@
-"""The stages behind the subcommands: each reads a case directory and writes into it.
+"""The stages behind the public API (helixfem.api) and the sweeps: each works on a
+checked case directory (helixfem.casedir.open_case) and writes into it.
 
 This is the only module that imports every stage; the stages themselves import only
-the lower ones (case → mesh → solver → postprocess).
+the lower layers (casemodel → mesh → solver → kirchhoff → postprocess).
 """
 
 from __future__ import annotations
@@ -11,8 +12,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from helixfem.case import CaseError
-from helixfem.casedir import CaseDir, ensure_dir, open_case
+from casemodel.case import Case, CaseError
+from casemodel.layout import CaseDir
+from helixfem.casedir import ensure_dir, open_case
 from helixfem.provenance import record_stage
 
 Say = Callable[[str], None]
@@ -25,9 +27,9 @@ def _results_exist(cdir: CaseDir) -> bool:
 # ---------------------------------------------------------------------------- mesh
 
 
-def mesh_stage(case_path, overwrite: bool = False, say: Say = print):
-    """Build the mesh of the case's rod and write mesh/helix.msh and mesh/helix.vtu."""
-    cdir, case = open_case(case_path)
+def mesh_stage(cdir: CaseDir, case: Case, overwrite: bool = False, say: Say = print):
+    """Build the mesh of the case's rod and write mesh/helix.msh and mesh/helix.vtu;
+    returns the mesh and its summary (mesh.quality.mesh_summary)."""
     from mesh.helix import build_rod_mesh
     from mesh.io import mesh_matches, write_mesh
     from mesh.quality import mesh_summary
@@ -72,15 +74,17 @@ def format_mesh_summary(summary: dict, where: Path) -> str:
 # ---------------------------------------------------------------------------- solve
 
 
-def solve_stage(case_path, resume: bool = False, overwrite: bool = False, say: Say = print) -> int:
-    """Run the 3D FE solver along the case's protocol (solver.run.solve_case)."""
-    cdir, case = open_case(case_path)
+def solve_stage(cdir: CaseDir, case: Case, resume: bool = False, overwrite: bool = False,
+                say: Say = print, progress: bool = True) -> int:
+    """Run the 3D FE solver along the case's protocol (helixfem.solve_stage.solve_case):
+    0 when it completed, 1 when the follower stopped; run.json records it either way."""
     import json
 
-    from solver.run import solve_case
+    from helixfem.solve_stage import solve_case
 
     try:
-        code = solve_case(case, cdir, resume=resume, overwrite=overwrite, say=say)
+        code = solve_case(case, cdir, resume=resume, overwrite=overwrite, say=say,
+                          progress=progress)
     finally:
         solve_json = cdir.results / "solve.json"
         if solve_json.exists():
@@ -92,9 +96,9 @@ def solve_stage(case_path, resume: bool = False, overwrite: bool = False, say: S
 # ---------------------------------------------------------------------------- kirchhoff
 
 
-def kirchhoff_stage(case_path, overwrite: bool = False, say: Say = print) -> list[Path]:
+def kirchhoff_stage(cdir: CaseDir, case: Case, overwrite: bool = False,
+                    say: Say = print) -> list[Path]:
     """Biphasic model and Kirchhoff clamped rod along the case's protocol, with plots."""
-    cdir, case = open_case(case_path)
     t0 = time.monotonic()
     from kirchhoff.biphasic import write_biphasic_results
     from kirchhoff.rod import write_rod_results
@@ -119,10 +123,12 @@ def kirchhoff_stage(case_path, overwrite: bool = False, say: Say = print) -> lis
 # ---------------------------------------------------------------------------- post
 
 
-def post_stage(case_path, say: Say = print) -> list[Path]:
-    cdir, case = open_case(case_path)
+def post_stage(cdir: CaseDir, case: Case, say: Say = print) -> list[Path]:
+    """Plots, summary.json and report.html from the files the other stages left."""
     from postprocess.report import postprocess_case
 
+    ensure_dir(cdir.plots)
+    ensure_dir(cdir.results)
     t0 = time.monotonic()
     written = postprocess_case(case, cdir)
     for p in written:

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
 
-from helixfem.case import CaseError
+from casemodel.case import CaseError
 from helixfem.sweep_spec import STAGES, TRAJECTORY_KEYS, Sweep, Variant, load_sweep
 from helixfem.sweep_task import marker_status, run_variant, write_case_toml
 

@@ -37,7 +37,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from helixfem.case import _TABLE_CLASSES, Case, CaseError, case_from_dict, case_hash
+from casemodel.case import _TABLE_CLASSES, Case, CaseError, case_from_dict, case_hash
 
 __all__ = [
     "STAGES",

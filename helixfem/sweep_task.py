@@ -16,16 +16,14 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import json
-import math
 import time
 import traceback
 from pathlib import Path
 
-from helixfem.case import case_to_dict
+from casemodel.case_toml import case_toml_text
 
 __all__ = [
     "MARKER",
-    "case_toml_text",
     "marker_status",
     "read_marker",
     "run_variant",
@@ -37,32 +35,6 @@ LOG = "sweep.log"
 
 
 # ---------------------------------------------------------------------------- case.toml
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise ValueError(f"cannot write {v!r} to TOML")
-        return repr(v)  # shortest repr that reads back to the same float
-    if isinstance(v, str):
-        return json.dumps(v)  # a JSON string is a TOML basic string
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"no TOML form for {type(v).__name__}")
-
-
-def case_toml_text(case, header: str = "") -> str:
-    """The full case as TOML, every key of every table written, so that the file alone
-    reproduces the variant whatever the defaults become."""
-    lines = [f"# {h}" if h else "#" for h in header.splitlines()]
-    for table, keys in case_to_dict(case).items():
-        lines += ["", f"[{table}]"]
-        lines += [f"{k} = {_toml_value(v)}" for k, v in keys.items()]
-    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 def write_case_toml(case_dir: Path, case, header: str) -> None:
@@ -94,8 +66,8 @@ def marker_status(case_dir: Path, case_hash: str, stages) -> tuple[str, dict | N
         done = set(marker.get("stages", []))
         return ("finished" if set(stages) <= done else "partial"), marker
     if (case_dir / "case.toml").exists():
-        from helixfem.case import CaseError, load_case
-        from helixfem.case import case_hash as _hash
+        from casemodel.case import CaseError, load_case
+        from casemodel.case import case_hash as _hash
 
         try:
             same = _hash(load_case(case_dir)) == case_hash
@@ -140,24 +112,26 @@ def _scalar_summary(d: dict) -> dict:
 def _run_stages(task, case_dir, fresh, done, seconds, extra, say, marker) -> None:
     """Run the task's stages in order; after each, record it in ``done`` and the marker."""
     from helixfem import stages as st
+    from helixfem.casedir import open_case
 
+    cdir, case = open_case(case_dir)
     for stage in task["stages"]:
         t0 = time.monotonic()
         if stage == "mesh":
-            _, mesh_summary = st.mesh_stage(case_dir, overwrite=True, say=say)
+            _, mesh_summary = st.mesh_stage(cdir, case, overwrite=True, say=say)
             extra.update(_scalar_summary(mesh_summary))
         elif stage == "solve":
             # Continue a solve that stopped part way (its checkpoint is there), else
             # start afresh, replacing whatever partial files a run left without one.
             resume = not fresh and (case_dir / "results" / "checkpoint.npz").exists()
-            code = st.solve_stage(case_dir, resume=resume, overwrite=not resume, say=say)
+            code = st.solve_stage(cdir, case, resume=resume, overwrite=not resume, say=say)
             if code != 0:
                 raise RuntimeError(f"solve stopped with exit code {code} "
                                    "(converged steps kept; see sweep.log)")
         elif stage == "kirchhoff":
-            st.kirchhoff_stage(case_dir, overwrite=True, say=say)
+            st.kirchhoff_stage(cdir, case, overwrite=True, say=say)
         elif stage == "post":
-            st.post_stage(case_dir, say=say)
+            st.post_stage(cdir, case, say=say)
         else:
             raise ValueError(f"unknown stage {stage!r}")
         seconds[stage] = round(time.monotonic() - t0, 3)
@@ -174,7 +148,7 @@ def run_variant(task: dict) -> dict:
     wants), done (stages already done for this hash), fresh (True: replace old results),
     trajectory (dict or None). Returns name, ok, error, stages (done), seconds, summary.
     """
-    from helixfem.case import load_case
+    from casemodel.case import load_case
     from helixfem.sweep_summary import summarise_case
 
     name = task["name"]

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from helixfem.case import Case, Geometry, Material, case_from_dict
+from casemodel.case import Case, Geometry, Material, case_from_dict
 from kirchhoff import helix_energy as he
 from kirchhoff import tie_lines as tl
 

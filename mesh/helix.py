@@ -27,7 +27,7 @@ import numpy as np
 import skfem
 from scipy.spatial import cKDTree
 
-from helixfem.case import CaseError, Geometry, MeshSpec
+from casemodel.case import CaseError, Geometry, MeshSpec
 
 from .gmsh_session import gmsh_model
 from .rodmesh import RodMesh

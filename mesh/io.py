@@ -29,7 +29,7 @@ import meshio
 import numpy as np
 import skfem
 
-from helixfem.case import CaseError, Geometry, MeshSpec
+from casemodel.case import CaseError, Geometry, MeshSpec
 
 from .gmsh_session import gmsh_model
 from .helix import build_rod_mesh

@@ -14,7 +14,7 @@ from skfem.mapping import MappingIsoparametric
 from skfem.quadrature import get_quadrature
 from skfem.refdom import RefHex
 
-from helixfem.case import Geometry
+from casemodel.case import Geometry
 
 from .helix import to_skfem
 from .rodmesh import RodMesh

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from helixfem.case import Geometry
+from casemodel.case import Geometry
 
 __all__ = ["frame", "tube_map", "arclength_of", "parameter_of_arclength", "parameter_max"]
 

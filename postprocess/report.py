@@ -410,13 +410,13 @@ _CAPTIONS = {
 
 def postprocess_case(case, cdir) -> list[Path]:
     """Make every plot, rendering, results/summary.json, results/contact.csv and
-    report.html of the case directory ``cdir`` (helixfem.casedir.CaseDir) from the files
-    a run left there. Returns the paths written."""
-    from helixfem.casedir import ensure_dir
+    report.html of the case directory ``cdir`` (casemodel.CaseDir) from the files a run
+    left there; plots/ and results/ are made when absent (the app checks first that
+    they can be: helixfem.casedir.ensure_dir). Returns the paths written."""
     from solver.output import atomic_write_text
 
-    ensure_dir(cdir.plots)
-    ensure_dir(cdir.results)
+    for folder in (cdir.plots, cdir.results):
+        folder.mkdir(parents=True, exist_ok=True)
     res = cdir.results
     tables = case_tables(res)
     phase = read_optional(res / "phase_diagram.csv")

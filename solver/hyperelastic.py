@@ -60,8 +60,8 @@ __all__ = ["FERod"]
 class FERod:
     """Hyperelastic FE rod clamped at both ends (implements ``ClampedModel``).
 
-    rod_mesh: ``mesh.rodmesh.RodMesh``; geometry: ``helixfem.case.Geometry`` (n0, z0,
-    chirality); material: ``helixfem.case.Material``; quadrature_order: Gauss degree of
+    rod_mesh: ``mesh.rodmesh.RodMesh``; geometry: ``casemodel.case.Geometry`` (n0, z0,
+    chirality); material: ``casemodel.case.Material``; quadrature_order: Gauss degree of
     exactness, 0 for the element's default (8 points for hex8, 27 for hex27).
 
     energy(x) is ``math.inf`` when det F ≤ 0 (or is not finite) at any quadrature

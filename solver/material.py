@@ -7,7 +7,7 @@ The stored energy of the discretised rod (one formulation for every Poisson rati
     W_iso(F) = μ/2 (J^{-2/3} I1 − 3),   I1 = F:F,   J = det F,   F = I + Grad u,
 
 with μ = E / (2(1 + ν)) and K = E / (3(1 − 2ν)) (K = bulk_ratio·μ for ν = 0.5; see
-``helixfem.case.Material``). Π_h is the L2 projection, element by element and in the
+``casemodel.case.Material``). Π_h is the L2 projection, element by element and in the
 reference configuration, onto a discontinuous pressure space: P1 per element for
 27-node hexahedra (the 4 modes 1, ξ, η, ζ of the parent coordinates) and P0 for 8-node
 hexahedra. This is the perturbed-Lagrangian mixed (u, p) element with the pressure
@@ -63,7 +63,7 @@ class NeoHookean:
 
     @classmethod
     def from_material(cls, material) -> NeoHookean:
-        """From a ``helixfem.case.Material`` (E, ν, bulk_ratio)."""
+        """From a ``casemodel.case.Material`` (E, ν, bulk_ratio)."""
         return cls(float(material.shear_modulus), float(material.bulk_modulus))
 
 

@@ -203,7 +203,7 @@ class PathControls:
 
 
 def controls_from_case(case, **overrides) -> PathControls:
-    """PathControls from a case's [protocol] and [solver] tables (helixfem.case)."""
+    """PathControls from a case's [protocol] and [solver] tables (casemodel.case)."""
     p, s, g = case.protocol, case.solver, case.geometry
     points = p.waypoints(g)
     # segments at constant n stretch the rod: no snap there, so the stretch may have its
@@ -239,7 +239,7 @@ def waypoints_from_case(case) -> list[tuple[float, float]]:
 
 
 class DescentStore:
-    """Where a snap's energy descent keeps its progress (the interface; solver.run has
+    """Where a snap's energy descent keeps its progress (the interface; helixfem.descent_file has
     the file-backed one). ``save(step, n, z, x, energy)`` receives every accepted iterate
     of the descent that leaves the stable state number ``step`` at (n, z), and its energy
     (N·mm) — an implementation decides how often to write; ``load(step, n, z, n_dofs)``

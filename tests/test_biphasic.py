@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from helixfem.case import case_from_dict, default_case
+from casemodel.case import case_from_dict, default_case
 from kirchhoff import biphasic as bp
 from kirchhoff import helix_energy as he
 from kirchhoff import tie_lines as tl

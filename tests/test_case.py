@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from helixfem.case import (
+from casemodel.case import (
     CaseError,
     case_from_dict,
     case_hash,

@@ -54,7 +54,7 @@ def test_a_rotation_about_the_axis_is_exact_at_any_angle(angle):
 
 
 def test_fe_rod_chart_moves_its_nodes_about_the_helix_axis():
-    from helixfem.case import case_from_dict
+    from casemodel.case import case_from_dict
     from mesh.helix import build_rod_mesh
     from solver.hyperelastic import FERod
 

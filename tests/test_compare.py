@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from helixfem.case import load_case
+from casemodel.case import load_case
 from postprocess.compare import (
     COLUMNS,
     compare_csv,

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.optimize as so
 
-from helixfem.case import Geometry, Material, MeshSpec
+from casemodel.case import Geometry, Material, MeshSpec
 from mesh.helix import build_rod_mesh
 from solver import assembly as asm
 from solver import material as mat

@@ -5,7 +5,7 @@ elasticity in the small-strain limit."""
 import numpy as np
 import pytest
 
-from helixfem.case import Material
+from casemodel.case import Material
 from solver import material as mat
 
 MU = 5.0 / 3.0

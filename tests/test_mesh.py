@@ -15,7 +15,7 @@ import skfem
 from scipy.spatial import cKDTree
 from skfem.mapping import MappingIsoparametric
 
-from helixfem.case import CaseError, Geometry, MeshSpec
+from casemodel.case import CaseError, Geometry, MeshSpec
 from mesh.gmsh_session import gmsh_model
 from mesh.helix import build_rod_mesh, to_skfem
 from mesh.io import (

@@ -10,7 +10,7 @@ parametric points against scikit-fem's), and the field data n, z, M, T.
 import numpy as np
 import pytest
 
-from helixfem.case import case_from_dict
+from casemodel.case import case_from_dict
 from mesh.helix import build_rod_mesh
 from solver.frames import FrameWriter
 from solver.hyperelastic import FERod

@@ -23,7 +23,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import brentq
 
-from helixfem.case import case_from_dict, default_case
+from casemodel.case import case_from_dict, default_case
 from solver.model import Chirality, Loads
 from solver.newton import FreeBlocks, NewtonControls
 from solver.path import (

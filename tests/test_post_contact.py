@@ -107,13 +107,13 @@ def test_neighbours_along_the_rod_are_not_contact():
 
 
 def test_fe_history_gap_on_the_natural_mesh():
-    # solver.run's contact_gap from the section centroids of a coarse helix mesh in its
+    # solver.records' contact_gap from the section centroids of a coarse helix mesh in its
     # natural state: the adjacent-coil clearance, to the sampling of the stations
     # (h/2 = 1.04 mm apart here: the quadratic minimum is then within ~0.03 mm)
-    from helixfem.case import case_from_dict
+    from casemodel.case import case_from_dict
     from mesh.helix import build_rod_mesh
     from mesh.rodgeometry import section_stations
-    from solver.run import centerline_gap
+    from solver.records import centerline_gap
 
     case = case_from_dict({"geometry": {"coils": 2.0},
                            "mesh": {"core_divisions": 1, "ring_divisions": 1,

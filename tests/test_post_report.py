@@ -14,7 +14,8 @@ import re
 import numpy as np
 import pytest
 
-from helixfem.casedir import CaseDir, open_case
+from casemodel.layout import CaseDir
+from helixfem.casedir import open_case
 from mesh.helix import build_rod_mesh
 from postprocess.report import frame_centerline, postprocess_case
 from solver.frames import FrameWriter

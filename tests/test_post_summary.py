@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from helixfem.case import default_case
+from casemodel.case import default_case
 from postprocess.summary import (
     case_summary,
     energy_balance,

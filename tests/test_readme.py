@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from helixfem.case import schema_rows
+from casemodel.case import schema_rows
 from helixfem.cli import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]

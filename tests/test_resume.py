@@ -215,7 +215,7 @@ def test_two_runs_give_identical_histories(reference, tmp_path):
 def test_run_json_records_provenance(reference):
     import json
 
-    from helixfem.case import case_hash, load_case
+    from casemodel.case import case_hash, load_case
 
     case, table = reference
     data = json.loads((case / "run.json").read_text())
@@ -227,10 +227,10 @@ def test_run_json_records_provenance(reference):
 
 
 def test_descent_file_saves_at_most_once_per_interval_and_is_removed_after_the_snap(tmp_path):
-    """solver.run.DescentFile: the file-backed store of a snap's descent progress."""
+    """helixfem.descent_file.DescentFile: the file-backed store of a snap's descent progress."""
     import numpy as np
 
-    from solver.run import DescentFile
+    from helixfem.descent_file import DescentFile
 
     path = tmp_path / "descent.npz"
     written = []  # on_write hears of each write, after it (solve.json is rewritten there)

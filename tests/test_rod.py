@@ -18,7 +18,7 @@ import scipy.linalg
 import scipy.sparse.linalg as spla
 from scipy.optimize import brentq
 
-from helixfem.case import case_from_dict
+from casemodel.case import case_from_dict
 from kirchhoff.rod import KirchhoffRod, _gauge_frame, _reference_twist
 from solver.model import ClampedModel
 

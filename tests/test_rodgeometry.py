@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from helixfem.case import Geometry, MeshSpec
+from casemodel.case import Geometry, MeshSpec
 from mesh.helix import build_rod_mesh
 from mesh.rodgeometry import (
     DEFAULT_MIN_LENGTH,

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helixfem.case import CaseError, case_from_dict, case_hash
+from casemodel.case import CaseError, case_from_dict, case_hash
+from casemodel.case_toml import case_toml_text
 from helixfem.sweep_spec import expand_values, load_sweep, sweep_from_dict, variant_name
 from helixfem.sweep_summary import (
     boundary_crossing,
@@ -23,7 +24,7 @@ from helixfem.sweep_summary import (
     summarise_table,
     vanish_height,
 )
-from helixfem.sweep_task import case_toml_text, marker_status, run_variant
+from helixfem.sweep_task import marker_status, run_variant
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "cases"
@@ -256,7 +257,7 @@ def test_ci_sweep_on_a_local_cluster(ci_sweep):
     for v, r in zip(sweep.variants, rows, strict=True):
         cdir = sweep.output / v.name
         # the variant directory alone reproduces the variant
-        from helixfem.case import load_case
+        from casemodel.case import load_case
 
         assert case_hash(load_case(cdir)) == v.hash
         marker = json.loads((cdir / "sweep.json").read_text())
@@ -325,7 +326,7 @@ def test_a_changed_base_case_is_rerun(ci_sweep, tmp_path):
     assert not finished and len(tasks) == 3 and all(t["fresh"] for t in tasks)
     assert sum("case changed" in s for s in said) == 3
     # the new case.toml is in place for the workers, with the new hash
-    from helixfem.case import load_case
+    from casemodel.case import load_case
 
     for v in sweep.variants:
         assert load_case(sweep.output / v.name).material.bulk_ratio == 3000.0

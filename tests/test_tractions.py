@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from helixfem.case import case_from_dict
+from casemodel.case import case_from_dict
 from mesh.helix import build_rod_mesh
 from solver.hyperelastic import FERod
 from solver.path import PathControls, follow_path

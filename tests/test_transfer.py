@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from helixfem.case import Geometry, MeshSpec
+from casemodel.case import Geometry, MeshSpec
 from mesh.helix import build_rod_mesh
 from mesh.transfer import transfer_nodal_field
 

@@ -1,8 +1,9 @@
 """The whole paper's protocol on the 3D FE rod of cases/ci, end to end.
 
-``helixfem run`` on a copy of cases/ci (3 coils of the paper's section and pitch,
-hex27, 180 elements, 5 475 dofs): mesh, stretch to z/L = 0.82, unwinding from n0 = 3
-to −3 with the stability-aware path follower, the Kirchhoff models, post-processing.
+``helixfem.run`` (the public API) of cases/ci into a new directory (3 coils of the
+paper's section and pitch, hex27, 180 elements, 5 475 dofs): mesh, stretch to
+z/L = 0.82, unwinding from n0 = 3 to −3 with the stability-aware path follower, the
+Kirchhoff models, post-processing; the command line is checked on the finished run.
 The run is checked against what issue 5 asks of the fig3 run, on this coarse rod:
 (+) → (+/−) → (−) with exactly one injection and one absorption, the perversion
 travelling monotonically from the turned clamp to the other, the plateau torque against
@@ -28,7 +29,6 @@ biphasic model:
 
 import csv
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import helixfem
 from postprocess.summary import unwinding_rows
 from postprocess.tables import read_table
 
@@ -43,22 +44,23 @@ CASE = Path(__file__).resolve().parents[1] / "cases" / "ci"
 
 
 @pytest.fixture(scope="module")
-def ci_run(tmp_path_factory):
-    """The finished run's directory, summary.json and history. HELIXFEM_CI_RUN names the
-    directory of an earlier `helixfem run` of cases/ci to check instead of running it
-    again (when working on these checks)."""
-    import json
-
+def ci_result(tmp_path_factory):
+    """The finished run as ``helixfem.run`` returns it. HELIXFEM_CI_RUN names the
+    directory of an earlier run of cases/ci to check instead of running it again (when
+    working on these checks)."""
     reuse = os.environ.get("HELIXFEM_CI_RUN")
     if reuse:
-        case_dir = Path(reuse)
-    else:
-        case_dir = tmp_path_factory.mktemp("ci") / "ci"
-        case_dir.mkdir()
-        shutil.copy(CASE / "case.toml", case_dir / "case.toml")
-        proc = subprocess.run([sys.executable, "-m", "helixfem", "run", str(case_dir)],
-                              capture_output=True, text=True, timeout=3600)
-        assert proc.returncode == 0, proc.stderr[-4000:]
+        return helixfem.open_results(reuse)
+    case_dir = tmp_path_factory.mktemp("ci") / "ci"
+    return helixfem.run(helixfem.load_case(CASE), case_dir)
+
+
+@pytest.fixture(scope="module")
+def ci_run(ci_result):
+    """The finished run's directory, summary.json and history, read from the files."""
+    import json
+
+    case_dir = ci_result.directory
     summary = json.loads((case_dir / "results" / "summary.json").read_text())
     history = read_table(case_dir / "results" / "history.csv")
     return case_dir, summary, history
@@ -186,3 +188,40 @@ def test_compare_of_the_ci_run_reads_what_its_summary_says(ci_run, tmp_path):
     # the plateau against the biphasic model on the FE's own stretch of n: within the 5 %
     # of the issue's check, as the plateau mean is
     assert abs(float(row["plateau_fe_vs_biphasic_same_n"])) < 0.05
+
+
+def test_the_api_result_holds_what_the_run_wrote(ci_result, ci_run):
+    """helixfem.run's Result is the directory's files read back: the history column by
+    column, its event rows, summary.json, the Kirchhoff tables; open_results reads the
+    same from the directory alone."""
+    case_dir, summary, h = ci_run
+    again = helixfem.open_results(case_dir)
+    for result in (ci_result, again):
+        assert result.directory == case_dir
+        assert result.case == helixfem.load_case(CASE)
+        assert set(result.history) == set(h)
+        for name, column in h.items():
+            np.testing.assert_array_equal(result.history[name], column, err_msg=name)
+        assert result.summary == summary
+        fe = summary["models"]["fe"]
+        assert [e["event"] for e in result.events] == ["injection", "absorption"]
+        assert [e["n"] for e in result.events] == [fe["injection"]["n"],
+                                                   fe["absorption"]["n"]]
+        for model in ("rod", "biphasic"):
+            table = read_table(case_dir / "results" / f"{model}.csv")
+            np.testing.assert_array_equal(getattr(result, model)["torque"], table["torque"])
+        assert result.solution_pvd == case_dir / "results" / "solution.pvd"
+        assert result.solve["completed"] is True
+
+
+def test_the_command_refuses_to_replace_the_finished_run(ci_run):
+    """`helixfem solve` on the API's finished run: exit status 2 with one line naming
+    --resume and --overwrite, and the history untouched."""
+    case_dir, _, _ = ci_run
+    before = (case_dir / "results" / "history.csv").read_bytes()
+    proc = subprocess.run([sys.executable, "-m", "helixfem", "solve", str(case_dir)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    assert "--resume" in proc.stderr and "--overwrite" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert (case_dir / "results" / "history.csv").read_bytes() == before

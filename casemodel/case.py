@@ -5,9 +5,10 @@ A case is a tree of frozen dataclasses, one per TOML table. Every key has a defa
 Each field carries its documentation and its admissible range in its metadata; the
 loader checks types and ranges from there, so adding a key is adding a field.
 
-This module is the lowest layer of the project: it imports nothing of the stages.
+This package is the lowest layer of the project: it imports no other package of it.
 Errors in the input raise :class:`CaseError`, whose message names the key and what
-is allowed; the command line turns it into exit status 2.
+is allowed (and whose ``key`` attribute holds it); the command line turns it into exit
+status 2.
 """
 
 from __future__ import annotations
@@ -40,7 +41,21 @@ __all__ = [
 
 
 class CaseError(ValueError):
-    """Bad input in a case: the message names the key or file and what is allowed."""
+    """Bad input in a case: the message names the key or file and what is allowed.
+
+    Parameters
+    ----------
+    message : str
+        One line: where (file, table and key) and what is allowed.
+    key : str or None
+        The offending key as ``"table.key"`` (``"geometry.radius"``,
+        ``"protocol.path[0]"``), the table's name for an unknown or malformed table, or
+        None when the error is about a file or directory rather than a key.
+    """
+
+    def __init__(self, message: str, key: str | None = None):
+        super().__init__(message)
+        self.key = key
 
 
 def _key(default, doc, *, check=None, allowed=None, kind=None):
@@ -75,7 +90,7 @@ class Geometry:
     coils: float = _key(9.5, "natural winding number n0, turns; its sign is the chirality",
                         check=lambda x: x != 0, allowed="a non-zero number of turns")
 
-    # -- derived quantities (conventions.md) --
+    # -- derived quantities (docs/outputs.md) --
     @property
     def chirality(self) -> int:
         """+1 for a right-handed natural helix (n0 > 0), -1 for a left-handed one."""
@@ -326,29 +341,31 @@ def _suggest(name: str, valid) -> str:
     return f" (did you mean '{close[0]}'?)" if close else ""
 
 
-def _coerce(where: str, value: Any, default: Any, kind) -> Any:
-    """Check the TOML type of ``value`` against the default's type; ints pass for floats."""
+def _coerce(where: str, key: str, value: Any, default: Any, kind) -> Any:
+    """Check the TOML type of ``value`` against the default's type; ints pass for floats.
+    ``where`` starts the message, ``key`` ("table.key") is the error's key."""
     if kind is not None:
         if not isinstance(value, kind):
-            raise CaseError(f"{where}: expected a list, got {type(value).__name__} {value!r}")
+            raise CaseError(f"{where}: expected a list, got {type(value).__name__} {value!r}",
+                            key)
         return value
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise CaseError(f"{where}: expected true or false, got {value!r}")
+            raise CaseError(f"{where}: expected true or false, got {value!r}", key)
         return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise CaseError(f"{where}: expected an integer, got {value!r}")
+            raise CaseError(f"{where}: expected an integer, got {value!r}", key)
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise CaseError(f"{where}: expected a number, got {value!r}")
+            raise CaseError(f"{where}: expected a number, got {value!r}", key)
         if not math.isfinite(value):
-            raise CaseError(f"{where}: expected a finite number, got {value!r}")
+            raise CaseError(f"{where}: expected a finite number, got {value!r}", key)
         return float(value)
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise CaseError(f"{where}: expected a string, got {value!r}")
+            raise CaseError(f"{where}: expected a string, got {value!r}", key)
         return value
     raise AssertionError(f"no coercion for {where}")  # a schema bug, not bad input
 
@@ -362,13 +379,14 @@ def _build_table(table: str, raw: dict, source: str):
         if key not in fields:
             raise CaseError(
                 f"{source}: unknown key '{key}' in [{table}]{_suggest(key, fields)}; "
-                f"valid keys: {', '.join(fields)}"
+                f"valid keys: {', '.join(fields)}", f"{table}.{key}"
             )
         f = fields[key]
-        value = _coerce(where, value, f.default, f.metadata["kind"])
+        value = _coerce(where, f"{table}.{key}", value, f.default, f.metadata["kind"])
         check = f.metadata["check"]
         if check is not None and not check(value):
-            raise CaseError(f"{where} = {value!r} is out of range: allowed {f.metadata['allowed']}")
+            raise CaseError(f"{where} = {value!r} is out of range: allowed {f.metadata['allowed']}",
+                            f"{table}.{key}")
         values[key] = value
     if "path" in values:
         values["path"] = _check_path(values["path"], f"{source}: [protocol] path")
@@ -386,7 +404,8 @@ def _check_path(path, where: str) -> tuple:
         )
         if not ok:
             raise CaseError(
-                f"{where}[{i}] = {p!r}: each waypoint must be [n, z_over_L], two numbers"
+                f"{where}[{i}] = {p!r}: each waypoint must be [n, z_over_L], two numbers",
+                f"protocol.path[{i}]"
             )
         out.append((float(p[0]), float(p[1])))
     return tuple(out)
@@ -398,29 +417,33 @@ def _validate(case: Case, source: str) -> None:
         if g.thickness >= 2 * g.radius:
             raise CaseError(
                 f"{source}: [geometry] thickness = {g.thickness} must be below 2·radius = "
-                f"{2 * g.radius}: the tube would intersect itself at the helix axis"
+                f"{2 * g.radius}: the tube would intersect itself at the helix axis",
+                "geometry.thickness"
             )
         gap = g.min_coil_gap()
         if gap <= g.thickness:
             raise CaseError(
                 f"{source}: [geometry] adjacent coils are {gap:.4g} mm apart, not more than the "
-                f"thickness {g.thickness}: increase pitch or decrease thickness"
+                f"thickness {g.thickness}: increase pitch or decrease thickness",
+                "geometry.pitch"
             )
     p = case.protocol
     if 0 < p.stretch_max_step < p.min_step:
         raise CaseError(
             f"{source}: [protocol] stretch_max_step must be 0 or >= min_step = "
-            f"{p.min_step}, got {p.stretch_max_step}")
+            f"{p.min_step}, got {p.stretch_max_step}", "protocol.stretch_max_step")
     if p.min_step > p.initial_step or p.initial_step > p.max_step:
         raise CaseError(
             f"{source}: [protocol] steps must satisfy min_step <= initial_step <= max_step, "
-            f"got {p.min_step}, {p.initial_step}, {p.max_step}"
+            f"got {p.min_step}, {p.initial_step}, {p.max_step}",
+            "protocol.min_step" if p.min_step > p.initial_step else "protocol.initial_step"
         )
     for i, (_n, zl) in enumerate(p.waypoints(g)[1:]):
         key = f"path[{i}]" if p.path else "z_over_L"
         if zl <= 0 or (not g.straight and zl >= 1):
             allowed = "0 < z/L < 1 on a helix" if not g.straight else "z/L > 0"
-            raise CaseError(f"{source}: [protocol] {key} has z/L = {zl}: allowed {allowed}")
+            raise CaseError(f"{source}: [protocol] {key} has z/L = {zl}: allowed {allowed}",
+                            f"protocol.{key}")
 
 
 def case_from_dict(raw: dict, source: str = "case.toml") -> Case:
@@ -432,10 +455,11 @@ def case_from_dict(raw: dict, source: str = "case.toml") -> Case:
         if table not in _TABLE_CLASSES:
             raise CaseError(
                 f"{source}: unknown table [{table}]{_suggest(table, _TABLE_CLASSES)}; "
-                f"valid tables: {', '.join(_TABLE_CLASSES)}"
+                f"valid tables: {', '.join(_TABLE_CLASSES)}", table
             )
         if not isinstance(content, dict):
-            raise CaseError(f"{source}: '{table}' must be a table [{table}], got {content!r}")
+            raise CaseError(f"{source}: '{table}' must be a table [{table}], got {content!r}",
+                            table)
         tables[table] = _build_table(table, content, source)
     case = Case(**tables)
     _validate(case, source)
@@ -443,7 +467,28 @@ def case_from_dict(raw: dict, source: str = "case.toml") -> Case:
 
 
 def load_case(path: str | Path) -> Case:
-    """Load ``CASE/case.toml`` (or a .toml file) into a validated :class:`Case`."""
+    """Load a case: ``CASE/case.toml`` of a case directory, or a ``.toml`` file.
+
+    Every key not given takes its default (the paper's rod), so an empty file is a
+    valid case.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A case directory holding ``case.toml``, or the path of a TOML file.
+
+    Returns
+    -------
+    Case
+        The validated case, completed with defaults.
+
+    Raises
+    ------
+    CaseError
+        The file is missing, unreadable or not TOML, or a key is unknown, of the wrong
+        type or out of range; the message names the key and what is allowed, and
+        ``CaseError.key`` holds it as ``"table.key"``.
+    """
     path = Path(path)
     file = path / "case.toml" if path.is_dir() else path
     if not file.exists():

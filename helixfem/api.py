@@ -1,0 +1,253 @@
+"""The public Python API: a case loaded, run stage by stage into a case directory, and
+its results read back.
+
+    import helixfem
+
+    case = helixfem.load_case("cases/ci")
+    result = helixfem.run(case, "out/ci")     # mesh, solve, kirchhoff, post
+    result.history["torque"]                  # N·mm, one per stable FE state
+    result = helixfem.open_results("out/ci")  # the same, read from the directory
+
+The command line (helixfem.cli) is a thin layer on these functions. Their messages go
+to the ``logging`` logger "helixfem" at INFO (the command line prints them); the
+progress bar of the solve goes to stderr.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from pathlib import Path
+
+from casemodel.case import Case, CaseError, case_hash, load_case
+from casemodel.case_toml import case_toml_text
+from casemodel.layout import CaseDir
+from helixfem import stages as _stages
+from helixfem.casedir import ensure_dir
+from helixfem.results import Result, open_results
+
+__all__ = ["STAGES", "SolveError", "kirchhoff", "mesh", "post", "run", "solve"]
+
+#: the stages of a run, in their order
+STAGES = ("mesh", "solve", "kirchhoff", "post")
+
+_log = logging.getLogger("helixfem")
+
+
+class SolveError(RuntimeError):
+    """The path follower had to stop before the end of the protocol (a step below
+    [protocol] min_step); the converged states are kept in the case directory, and
+    :func:`open_results` reads them.
+
+    Attributes
+    ----------
+    directory : pathlib.Path
+        The case directory.
+    """
+
+    def __init__(self, message: str, directory: Path):
+        super().__init__(message)
+        self.directory = directory
+
+
+def mesh(case: Case | str | Path, directory: str | Path, *, overwrite: bool = False) -> Result:
+    """Mesh the case's rod (gmsh): ``directory``/mesh/helix.msh and helix.vtu.
+
+    Parameters
+    ----------
+    case : Case, str or pathlib.Path
+        The case, or a case directory or case.toml to load it from (:func:`load_case`).
+    directory : str or pathlib.Path
+        The case directory: created when absent, and case.toml written there when it
+        has none (an existing case.toml must hold the same case).
+    overwrite : bool
+        Replace a mesh that differs from the case although results were computed on it.
+
+    Returns
+    -------
+    Result
+        What the directory holds now (:func:`open_results`).
+
+    Raises
+    ------
+    CaseError
+        Bad input: the case, a directory that cannot be written, a case.toml there that
+        holds another case, a mesh of another case with results on it.
+    """
+    cdir, case = _case_directory(case, directory, overwrite)
+    _stages.mesh_stage(cdir, case, overwrite=overwrite, say=_log.info)
+    return open_results(cdir.root)
+
+
+def solve(case: Case | str | Path, directory: str | Path, *, resume: bool = False,
+          overwrite: bool = False, progress: bool = True) -> Result:
+    """Follow the case's protocol with the 3D FE rod: ``directory``/results/history.csv
+    (one row per stable state), solution.pvd (ParaView), solve.json. The mesh is read
+    from ``directory``/mesh, or built there when absent.
+
+    Parameters
+    ----------
+    case : Case, str or pathlib.Path
+        The case, or a case directory or case.toml to load it from.
+    directory : str or pathlib.Path
+        The case directory (see :func:`mesh`).
+    resume : bool
+        Continue an interrupted solve from its checkpoint (of the same case).
+    overwrite : bool
+        Replace existing results (without it, and without ``resume``, existing results
+        are a CaseError).
+    progress : bool
+        Show a progress bar (tqdm) on stderr: the fraction of the path, rate, time
+        left, and the state's n, z, M, T.
+
+    Returns
+    -------
+    Result
+        The directory's results, the new history among them.
+
+    Raises
+    ------
+    CaseError
+        Bad input (see :func:`mesh`); ``resume`` and ``overwrite`` together.
+    SolveError
+        The follower had to stop; the converged states are kept.
+    KeyboardInterrupt
+        Interrupted (Ctrl-C, SIGTERM): the converged states are kept and
+        ``resume=True`` continues.
+    """
+    cdir, case = _case_directory(case, directory, overwrite)
+    code = _stages.solve_stage(cdir, case, resume=resume, overwrite=overwrite,
+                               say=_log.info, progress=progress)
+    if code != 0:
+        solve_info = open_results(cdir.root).solve or {}
+        raise SolveError(f"the solve stopped: {solve_info.get('stopped', '')}; the converged "
+                         f"states are kept in '{cdir.history}'", cdir.root)
+    return open_results(cdir.root)
+
+
+def kirchhoff(case: Case | str | Path, directory: str | Path, *,
+              overwrite: bool = False) -> Result:
+    """The Kirchhoff models along the case's protocol: the biphasic (infinite) rod and
+    the clamped finite rod, ``directory``/results/biphasic.csv and rod.csv, with their
+    plots.
+
+    Parameters
+    ----------
+    case : Case, str or pathlib.Path
+        The case, or a case directory or case.toml to load it from.
+    directory : str or pathlib.Path
+        The case directory (see :func:`mesh`).
+    overwrite : bool
+        Replace existing rod results (without it they are a CaseError).
+
+    Returns
+    -------
+    Result
+        The directory's results, ``rod`` and ``biphasic`` among them.
+    """
+    cdir, case = _case_directory(case, directory, overwrite)
+    _stages.kirchhoff_stage(cdir, case, overwrite=overwrite, say=_log.info)
+    return open_results(cdir.root)
+
+
+def post(directory: str | Path) -> Result:
+    """Plots, results/summary.json and report.html from whatever the other stages left
+    in the case directory ``directory``.
+
+    Returns
+    -------
+    Result
+        The directory's results, ``summary`` among them.
+    """
+    from helixfem.casedir import open_case
+
+    cdir, case = open_case(directory)
+    _stages.post_stage(cdir, case, say=_log.info)
+    return open_results(cdir.root)
+
+
+def run(case: Case | str | Path, directory: str | Path, *, stages: Iterable[str] = STAGES,
+        resume: bool = False, overwrite: bool = False, progress: bool = True) -> Result:
+    """Run the stages of a case in order into a case directory: mesh, solve, kirchhoff,
+    post.
+
+    Parameters
+    ----------
+    case : Case, str or pathlib.Path
+        The case, or a case directory or case.toml to load it from.
+    directory : str or pathlib.Path
+        The case directory: created when absent, case.toml written there.
+    stages : iterable of str
+        Which of ``STAGES`` to run; they run in that order whatever the order given.
+    resume : bool
+        Continue an interrupted solve (the mesh is kept when it matches the case).
+    overwrite : bool
+        Replace existing results.
+    progress : bool
+        Show the solve's progress bar on stderr.
+
+    Returns
+    -------
+    Result
+        The directory's results.
+
+    Raises
+    ------
+    CaseError
+        Bad input.
+    SolveError
+        The follower had to stop: the stages after the solve are not run.
+    ValueError
+        A stage name not in ``STAGES``.
+    """
+    wanted = set(stages)
+    unknown = wanted - set(STAGES)
+    if unknown:
+        raise ValueError(f"unknown stage(s) {', '.join(sorted(unknown))}: "
+                         f"allowed {', '.join(STAGES)}")
+    cdir, case = _case_directory(case, directory, overwrite)
+    if "mesh" in wanted:
+        mesh(case, cdir.root, overwrite=overwrite or resume)
+    if "solve" in wanted:
+        solve(case, cdir.root, resume=resume, overwrite=overwrite, progress=progress)
+    if "kirchhoff" in wanted:
+        kirchhoff(case, cdir.root, overwrite=True)
+    if "post" in wanted:
+        post(cdir.root)
+    return open_results(cdir.root)
+
+
+# ---------------------------------------------------------------------------- directory
+
+
+def _case_directory(case: Case | str | Path, directory: str | Path,
+                    replace: bool) -> tuple[CaseDir, Case]:
+    """The case directory ``directory`` made ready for ``case``: created when absent,
+    with case.toml written when it has none. An existing case.toml stays as it is (its
+    comments with it) when it holds the same case; one of another case is an error
+    unless ``replace`` (overwrite), which writes the new one."""
+    if not isinstance(case, Case):
+        case = load_case(case)
+    cdir = CaseDir(Path(directory))
+    if cdir.root.exists() and not cdir.root.is_dir():
+        raise CaseError(f"'{cdir.root}' is not a directory: a case is a directory holding "
+                        "case.toml")
+    ensure_dir(cdir.root)
+    if cdir.case_file.exists():
+        try:
+            same = case_hash(load_case(cdir.root)) == case_hash(case)
+        except CaseError:
+            if not replace:
+                raise
+            same = False
+        if same:
+            return cdir, case
+        if not replace:
+            raise CaseError(f"'{cdir.case_file}' holds another case: pass overwrite=True to "
+                            "replace it (and the results computed from it), or choose "
+                            "another directory")
+    from solver.output import atomic_write_text
+
+    atomic_write_text(cdir.case_file, case_toml_text(
+        case, "written by helixfem: every key of the case, defaults included"))
+    return cdir, case

@@ -1,0 +1,295 @@
+"""``helixfem solve``: the FE rod followed along the case's protocol, written as it goes.
+
+Each converged stable state is, in this order: appended to results/history.csv (fsynced),
+written as a VTU frame listed in results/solution.pvd, and saved as the checkpoint
+(atomic replace). The checkpoint records how many history rows and frames belong to it,
+so a run killed between two of those writes resumes from the checkpoint and first trims
+the history and the frame list back to it: the resumed history equals the
+uninterrupted one. A snap's energy descent (minutes to an hour on the paper's rod) also
+saves its latest iterate, at most once a minute, to results/descent.npz
+(helixfem.descent_file.DescentFile), so that a run interrupted during a snap resumes
+its descent there instead of from the start; the file is removed once the snap is over.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from casemodel.case import Case, CaseError
+from casemodel.layout import CaseDir
+from helixfem.casedir import prepare_results
+from helixfem.descent_file import DescentFile
+from helixfem.progress import ProgressBar
+from helixfem.solve_json import (
+    SolveReport,
+    close_killed_session,
+    solve_sessions,
+    write_solve_json,
+)
+from solver.output import (
+    HistoryFile,
+    read_checkpoint,
+    read_history,
+    read_pvd,
+    truncate_history,
+    write_checkpoint,
+)
+from solver.path import PathError, StepRecord, controls_from_case, follow_path, waypoints_from_case
+from solver.profile import Profile
+
+__all__ = ["RESULT_FILES", "load_or_build_mesh", "solve_case"]
+
+RESULT_FILES = ["history.csv", "checkpoint.npz", "solution.pvd", "descent.npz"]
+
+Say = Callable[[str], None]
+
+
+def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool = False,
+               say: Say = print, progress: bool = True, progress_stream=None) -> int:
+    """Run the FE path following of ``case`` in the case directory ``cdir``.
+
+    Parameters
+    ----------
+    case : casemodel.Case
+        The case (its [geometry], [material], [mesh], [protocol], [solver], [output]).
+    cdir : casemodel.CaseDir
+        Where the mesh is read (built when absent) and results/ written.
+    resume, overwrite : bool
+        Continue the run whose checkpoint is in results/, or replace existing results;
+        without either, existing results are a :class:`casemodel.CaseError`.
+    say : callable
+        Takes each message line (the events, the closing figures).
+    progress : bool
+        Show the progress bar (helixfem.progress) on ``progress_stream`` (stderr).
+
+    Returns
+    -------
+    int
+        0 when the protocol is completed, 1 when the follower had to stop (the message
+        names the state); the converged steps are on disk in both cases.
+    """
+    from solver.fe_case import fe_rod
+    from solver.frames import FrameWriter
+    from solver.linear import DirectSolver
+    from solver.profile import profile_evaluations
+
+    resuming = prepare_results(cdir, RESULT_FILES, resume, overwrite)
+    rod_mesh = load_or_build_mesh(case, cdir.mesh, say)
+    model = fe_rod(case, rod_mesh)
+    profile = Profile()
+    profile_evaluations(model, profile)
+    frames = FrameWriter(cdir.results, rod_mesh, model)
+    resumed = resume_point(cdir, model.n_dofs, frames, say) if resuming else Resumed()
+    session = Session(cdir.results, profile, resumed.earlier,
+                      resumed.start.step if resumed.start is not None else None)
+    writer = StateWriter(case, cdir, model, rod_mesh, frames,
+                         HistoryFile(cdir.history, append=resuming), resumed.kept, session, say)
+    waypoints = waypoints_from_case(case)
+    bar = PathProgress(case, waypoints, resumed.start, enabled=progress, stream=progress_stream)
+    descent = DescentFile(cdir.results / "descent.npz", on_iterate=bar.snap,
+                          on_write=session.running)
+    try:
+        result = follow_path(model, waypoints, controls_from_case(case), on_step=writer,
+                             start=resumed.start,
+                             linear_solver=DirectSolver(case.solver.linear_solver,
+                                                        profile=profile),
+                             stability=case.solver.stability, progress=bar.step,
+                             keep_states=False, descent_store=descent)
+    except KeyboardInterrupt:
+        bar.close()
+        session.write("interrupted")
+        raise
+    except PathError as exc:
+        bar.close()
+        session.write(str(exc))
+        say(f"solve: stopped: {exc}; {session.report.steps} converged steps kept in "
+            f"{cdir.history}")
+        return 1
+    bar.close()
+    session.report.completed = result.completed
+    report = session.write("")
+    say(f"solve: {report.steps} steps, {report.iterations} Newton iterations, "
+        f"{len(report.events)} snaps, {report.wall_time:.1f} s")
+    return 0
+
+
+# ---------------------------------------------------------------------------- the steps
+
+
+def load_or_build_mesh(case: Case, mesh_dir: Path, say: Say):
+    """The case's mesh from ``mesh_dir`` (a case's mesh/; built and written there when
+    absent)."""
+    from mesh.helix import build_rod_mesh
+    from mesh.io import mesh_matches, read_rod_mesh, write_mesh
+
+    if (mesh_dir / "helix.vtu").exists() or (mesh_dir / "helix.msh").exists():
+        if not mesh_matches(mesh_dir, case.geometry, case.mesh):
+            raise CaseError(
+                f"'{mesh_dir}' was not built from this case.toml ([geometry] or [mesh] "
+                "differ): run `helixfem mesh CASE --overwrite` first"
+            )
+        return read_rod_mesh(mesh_dir)
+    say(f"solve: no mesh in {mesh_dir}, meshing")
+    rod_mesh = build_rod_mesh(case.geometry, case.mesh)
+    mesh_dir.mkdir(parents=True, exist_ok=True)
+    write_mesh(rod_mesh, mesh_dir, case.geometry, case.mesh)
+    return rod_mesh
+
+
+@dataclass
+class Resumed:
+    """Where a solve starts: ``start`` (None: the natural state), the history rows kept
+    from the earlier sessions and those sessions as solve.json recorded them."""
+
+    start: StepRecord | None = None
+    kept: list[dict] = field(default_factory=list)
+    earlier: list[dict] = field(default_factory=list)
+
+
+def resume_point(cdir: CaseDir, n_dofs: int, frames, say: Say) -> Resumed:
+    """The checkpoint of an interrupted solve read back, with the history and the frame
+    list (``frames``: solver.frames.FrameWriter) trimmed back to it."""
+    from solver.records import record_from_arrays
+
+    if not cdir.checkpoint.exists():
+        raise CaseError(f"'{cdir.results}' has no checkpoint.npz to resume from: "
+                        "run with --overwrite to start again")
+    ck = read_checkpoint(cdir.checkpoint)
+    if ck["x"].shape != (n_dofs,):
+        raise CaseError(f"'{cdir.checkpoint}' does not match the mesh ({ck['x'].shape[0]} "
+                        f"dofs, mesh has {n_dofs}): run with --overwrite")
+    start = record_from_arrays(ck)
+    truncate_history(cdir.history, int(ck["history_rows"]))
+    pvd = cdir.results / "solution.pvd"
+    frames.resume(read_pvd(pvd)[: int(ck["frames"])] if pvd.exists() else [])
+    kept = read_history(cdir.history)
+    earlier = close_killed_session(solve_sessions(cdir.results / "solve.json"), kept)
+    say(f"solve: resuming after step {start.step} at n = {start.n:.6g}, z = {start.z:.6g}")
+    return Resumed(start, kept, earlier)
+
+
+class Session:
+    """This solve session in results/solve.json (helixfem.solve_json), after the
+    ``earlier`` ones; its wall time counts from its creation."""
+
+    def __init__(self, results: Path, profile: Profile, earlier: list[dict],
+                 resumed_from: int | None):
+        self.results, self.profile, self.earlier = results, profile, earlier
+        self.report = SolveReport(resumed_from=resumed_from)
+        self.t0 = time.monotonic()
+
+    def write(self, stopped: str) -> SolveReport:
+        """solve.json with this session so far; ``stopped``: '' (finished), 'running',
+        'interrupted' or why the follower stopped."""
+        self.report.wall_time = time.monotonic() - self.t0
+        self.report.stopped = stopped
+        write_solve_json(self.results, self.report, self.profile, self.earlier)
+        return self.report
+
+    def running(self) -> None:
+        # so that a killed process (SIGKILL, a lost machine) leaves its figures up to
+        # this checkpoint or snap save (solve_json.close_killed_session)
+        self.write("running")
+
+
+class StateWriter:
+    """The follower's ``on_step``: what each converged stable state leaves, in this
+    order: its history.csv row (with the handedness, the contact gap and the clamps'
+    traction loads), a VTU frame (every [output] vtu_every-th state and every snap), the
+    checkpoint (every checkpoint_every-th state and every snap) and the running
+    session in solve.json."""
+
+    def __init__(self, case: Case, cdir: CaseDir, model, rod_mesh, frames,
+                 history: HistoryFile, kept: list[dict], session: Session, say: Say):
+        from mesh.rodgeometry import section_stations
+
+        self.case, self.cdir, self.model, self.rod_mesh = case, cdir, model, rod_mesh
+        self.frames, self.history, self.session, self.say = frames, history, session, say
+        self.stations = section_stations(rod_mesh)  # once: the contact gap's centerline
+        self.rows = len(kept)
+        # the perversion count of the last row, for a continuous event at the next one
+        self.perversions = _int_or_none(kept[-1].get("perversions")) if kept else None
+
+    def __call__(self, record: StepRecord) -> None:
+        from solver.records import record_to_arrays
+
+        chirality = self.model.chirality(record.x)
+        row = self.row(record, chirality)
+        self.history.append(row)
+        self.rows += 1
+        report = self.session.report
+        report.steps += 1
+        report.iterations += record.iterations
+        if row["event"]:
+            info = {"step": record.step, "event": row["event"], "n": record.n, "z": record.z,
+                    "kind": row["event_kind"]}
+            info.update(record.event_info or {})
+            report.events.append(info)
+            self.say(f"solve: {row['event']} at n = {record.n:.4f} (step {record.step})")
+        out = self.case.output
+        if out.vtu_every and (record.step % out.vtu_every == 0 or record.event):
+            self.frames.write(record, chirality)
+        if record.step % out.checkpoint_every == 0 or record.event:
+            write_checkpoint(self.cdir.checkpoint,
+                             record_to_arrays(record, self.rows, self.frames.count))
+            self.session.running()
+
+    def row(self, record: StepRecord, chirality) -> dict:
+        """The history.csv row of ``record`` (``chirality``: the model's, of that state)."""
+        from solver.records import centerline_gap, history_row
+        from solver.tractions import clamp_traction_loads
+
+        g = self.case.geometry
+        gap = centerline_gap(self.rod_mesh, self.stations, self.model.positions(record.x),
+                             g.thickness)
+        row = history_row(record, g.length, chirality, gap, self.perversions)
+        self.perversions = row["perversions"]
+        row.update(clamp_traction_loads(self.model, record.x))
+        return row
+
+
+def _int_or_none(cell) -> int | None:
+    try:
+        return int(float(cell))
+    except (TypeError, ValueError):
+        return None
+
+
+class PathProgress:
+    """The solve's progress bar: the fraction of the protocol's path done, measured in
+    the plane (n/|n0|, z/L) of the step sizes, and the state's n, z, M, T; during a
+    snap's descent, its iterate. A resumed run's bar starts where it stopped (a snap's
+    descent reports before any new step is delivered)."""
+
+    def __init__(self, case: Case, waypoints, start: StepRecord | None,
+                 enabled: bool = True, stream=None):
+        pts = np.asarray(waypoints, dtype=float) / [abs(case.geometry.coils),
+                                                    case.geometry.length]
+        self.seg_len = np.hypot(*np.diff(pts, axis=0).T)
+        self.done_before = np.concatenate([[0.0], np.cumsum(self.seg_len)[:-1]])
+        self.total = float(self.seg_len.sum())
+        self.last = (0.0, 0) if start is None else (self.fraction(start), start.step)
+        self.bar = ProgressBar("solve", stream=stream, initial=self.last[0], enabled=enabled)
+
+    def fraction(self, record: StepRecord) -> float:
+        stage = min(record.stage, len(self.seg_len) - 1)
+        return (self.done_before[stage] + record.arc) / self.total if self.total > 0 else 1.0
+
+    def step(self, record: StepRecord) -> None:
+        """The follower's ``progress``: a state reached (converged, not yet checked)."""
+        self.last = (self.fraction(record), record.step)
+        self.bar.update(self.last[0], step=record.step, n=record.n, z=record.z,
+                        M=record.loads.torque, T=record.loads.tension)
+
+    def snap(self, k: int, energy: float, label: str = "descent") -> None:
+        """The k-th iterate of a snap's descent (or of its softer stage ``label``)."""
+        self.bar.update(self.last[0], step=self.last[1], snap=f"{label} iterate {k}",
+                        E=energy)
+
+    def close(self) -> None:
+        self.bar.close()
