@@ -128,7 +128,7 @@ def bench_assembly(args):
         solid.assemble.vector(field)
         return solid.assemble.matrix(field)
 
-    felupe_tangent()  # first call builds FElupe's caches (pitfalls.md quotes the second)
+    felupe_tangent()  # first call builds FElupe's caches (docs/design-notes.md quotes the second)
     t_fe, _ = _best(felupe_tangent)
     print(f"FElupe {fe.__version__} NeoHooke (displacement, {region.quadrature.npoints} "
           f"points) gradient+tangent {t_fe:.3f} s (best of 3, after a first call)  "
@@ -400,7 +400,7 @@ def _observed_order(rows):
 
 
 def bench_floor(args):
-    """Residual floor of Newton on a nearly incompressible rod (pitfalls.md: 2.5e-8 N at
+    """Residual floor of Newton on a nearly incompressible rod (docs/design-notes.md: 2.5e-8 N at
     K = 5000 μ with FElupe), with J − 1 from the cancellation-free expansion
     (solver.material.det_minus_one) and, for comparison, from det(F) − 1."""
     from casemodel.case import Geometry, Material

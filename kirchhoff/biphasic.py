@@ -17,7 +17,7 @@ equilibrium is then a bracket on that family and a Newton refinement inside the
 bracket, so no random restarts are needed and all mixed solutions through a state are
 found (the least energy one is kept; for every rod tried there is exactly one).
 
-Sign conventions (conventions.md): dE = 2π M dn + T dz; M on the plateau is negative
+Sign conventions (docs/outputs.md): dE = 2π M dn + T dz; M on the plateau is negative
 for n0 > 0. A left-handed rod (n0 < 0) is the mirror image: M(n; −n0) = −M(−n; n0), T,
 α and E unchanged (α is the fraction with the natural handedness). Internally every
 state is reduced to the dimensionless plane (ω/k0, z/L) = (n/n0, z/L), which is the same
@@ -151,7 +151,7 @@ class BiphasicRod:
 
 
 def paper_rod() -> BiphasicRod:
-    """The rod of the paper (conventions.md): R0 3.9, P0 4.7, d 1.7 mm, n0 9.5, E 5 MPa,
+    """The rod of the paper (docs/outputs.md): R0 3.9, P0 4.7, d 1.7 mm, n0 9.5, E 5 MPa,
     ν 0.5 — spelled out so that it does not follow changes of the default case."""
     case = case_from_dict({
         "geometry": {"radius": 3.9, "pitch": 4.7, "thickness": 1.7, "coils": 9.5},

@@ -18,7 +18,7 @@ Everything here is dimensionless: ω is measured in units of k0 = sqrt(κ0² + �
 n / n0 of a rod in that uniform state), energies per length in units of B k0². The
 problem then has two parameters only, Γ = C/B and u0 = z0/L = τ0/k0 (s0 = κ0/k0). The
 derivatives are the loads: ∂f/∂ω is the axial torque M in units of B k0, ∂f/∂u the
-axial tension T in units of B k0² (dE = 2π M dn + T dz, conventions.md).
+axial tension T in units of B k0² (dE = 2π M dn + T dz, docs/outputs.md).
 
 The functions are written with numpy operations so that they take floats or arrays of
 any (broadcastable) shape.

@@ -12,7 +12,7 @@ clamping the first and last edge (two nodes and one angle at each end) reproduce
 end frame exactly; it converges at second order in the edge length; and a 9.5-coil rod
 needs only ~10³ dofs. The end edges straddle the clamps: their midpoints are the clamped
 sections s = 0 and s = L, and their frames the natural helix's end frames, exactly the FE
-clamps of conventions.md (the nodes h/2 beyond lie inside the mandrels).
+clamps of docs/outputs.md (the nodes h/2 beyond lie inside the mandrels).
 
 Reference frames. Instead of reference frames carried in time (the usual DER state, which
 would make E depend on the history), the reference frame of an edge is a fixed function of
@@ -504,7 +504,7 @@ def build_rod(geometry, material, elements_per_coil: int,
               stretch_factor: float = 100.0) -> KirchhoffRod:
     """The clamped Kirchhoff rod of a natural helix.
 
-    B = E π d⁴/64, C = B/(1 + ν) (conventions.md); stretching stiffness
+    B = E π d⁴/64, C = B/(1 + ν) (docs/outputs.md); stretching stiffness
     K = stretch_factor · E π d²/4 (the inextensible limit is K → ∞).
     elements_per_coil: edges per coil (per pitch length for a straight rod).
     """

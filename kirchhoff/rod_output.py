@@ -5,7 +5,7 @@ with the project's one stability-aware path follower (solver.path.follow_path) a
 as each stable state is found (so an interrupted run keeps what it computed):
 
 - ``rod.csv``: one row per converged stable state, columns ``ROD_COLUMNS`` (those of
-  conventions.md for rod.csv, plus the bottom loads, the eigenvalue, the event cells of
+  docs/outputs.md for rod.csv, plus the bottom loads, the eigenvalue, the event cells of
   history.csv (solver.output.EVENT_COLUMNS: the kind, the state just before a snap and
   the energy it released), and ``contact_gap`` of mesh.contact as in history.csv: the
   closest approach of two non-neighbouring stretches of the centerline minus d, mm,

@@ -4,7 +4,7 @@ gmsh builds the topology: the O-grid section (mesh/section.py) is meshed transfi
 with quadrangles in the normal plane of the helix at θ = 0 and swept along the helix by
 screw motion (``geo.twist``, which is exact for a helix: the Frenet frame turns with the
 screw), one extrusion per coil chained from the previous top surface (one extrusion of
-all the coils spends > 20 s in surface meshing, pitfalls.md). The straight rod is a
+all the coils spends > 20 s in surface meshing, docs/design-notes.md). The straight rod is a
 translation sweep, one extrusion per pitch length.
 
 gmsh's node positions are then only used to recognise each vertex: its station θ_k
@@ -12,9 +12,9 @@ along the helix and its vertex of the section grid. Every node, the vertices and
 high-order nodes alike, is placed on the exact tube map X(θ, u, v) (mesh/tube.py) with
 (u, v) from the exact chart maps of the section (mesh/section.py): gmsh's own
 ``setOrder(2)`` on the swept mesh misplaced nodes (1.9 % volume short, inverted
-quadrature points, pitfalls.md). The local node order is scikit-fem's, built here from
+quadrature points, docs/design-notes.md). The local node order is scikit-fem's, built here from
 the logical coordinates of each element and the reference coordinates of
-``ElementHex1``/``ElementHex2`` (no conversion through meshio, pitfalls.md), oriented so
+``ElementHex1``/``ElementHex2`` (no conversion through meshio, docs/design-notes.md), oriented so
 that the Jacobian of scikit-fem's reference map is positive.
 """
 

@@ -1,7 +1,7 @@
 """The exact geometry of the natural rod: the helix, its Frenet frame and the tube map.
 
 Every node of the mesh is placed by the tube map X(θ, u, v) = r(θ) + u·N(θ) + v·B(θ) of
-conventions.md, with θ the helix parameter and (u, v) the coordinates in the
+docs/outputs.md, with θ the helix parameter and (u, v) the coordinates in the
 cross-section (mm) along the principal normal N and the binormal B. For the straight
 cylinder (radius 0) the parameter is the arclength s itself, r(s) = (0, 0, s), N = e_x,
 B = e_y. All functions are pure and vectorised over arrays of parameters.

@@ -5,7 +5,7 @@ function gradients dN/dX at the quadrature points, the quadrature weights times 
 Jacobian (dV) and the element-to-node maps. Everything constitutive is then done in
 numpy, batched over all elements and quadrature points (einsum / stacked matmul, in
 chunks of elements to bound memory), never with scikit-fem's per-basis-pair forms,
-which cost 160 s per tangent on the paper's rod (pitfalls.md).
+which cost 160 s per tangent on the paper's rod (docs/design-notes.md).
 
 Dofs are nodal displacements, interleaved: dof 3·node + i is component i (x, y, z) of
 the node's displacement, mm. The sparsity pattern of the tangent is built once (COO →

@@ -7,7 +7,7 @@ p_h). Integrated over the reference face,
 
     T_face = ∫ (P·N)_z dA,      M_face = ∫ (x × P·N)_z dA     (x = X + u, current),
 
-are the axial force (N) and the moment about the helix axis (N·mm) of conventions.md.
+are the axial force (N) and the moment about the helix axis (N·mm) of docs/outputs.md.
 On a clamp face this converges slowly: the stress is singular along the edge where the
 bonded face meets the free lateral surface, and P·N is evaluated on that edge (measured
 on helices: 4–260 % from the reactions at usable meshes, see solver/tractions.py, which

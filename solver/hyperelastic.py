@@ -33,7 +33,7 @@ kept down to ‖g_f‖ ~ 1e-2 N, where it stalls (convergence factor ~0.99 per i
 20 of the first 63 steps of the ci run failed and were cut, against 4 with 2.
 ``tangent="exact"`` always gives d²Π/du².
 
-Clamps (conventions.md): every dof of the 'bottom' and 'top' node groups is clamped.
+Clamps (docs/outputs.md): every dof of the 'bottom' and 'top' node groups is clamped.
 The bottom face is fixed (u = 0); the top face moves rigidly, x = Rz(φ)·X + w·e_z with
 φ = 2π(n − n0) and w = z − z0 (a finite rotation about the helix axis, the z axis).
 The loads are the consistent nodal reactions: the gradient at the clamped dofs is the

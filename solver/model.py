@@ -3,7 +3,7 @@
 Both the 3D finite-element rod (solver/hyperelastic.py) and the Kirchhoff rod
 (kirchhoff/rod.py) are a ``ClampedModel``: a vector of dofs x, a stored energy E(x)
 with its gradient and Hessian, and a set of clamped dofs whose values the two
-mandrels prescribe as functions of the loading state (n, z) of conventions.md.
+mandrels prescribe as functions of the loading state (n, z) of docs/outputs.md.
 The path follower (solver/path.py) only ever talks to this interface.
 
 Units: x in mm (and rad for rotational dofs), E in N·mm, gradient in N (N·mm for
@@ -25,7 +25,7 @@ from mesh.rodgeometry import Chirality
 
 @dataclass(frozen=True)
 class Loads:
-    """Axial loads of conventions.md, from the consistent reactions at the clamps.
+    """Axial loads of docs/outputs.md, from the consistent reactions at the clamps.
 
     torque, tension: what the top mandrel exerts on the rod (N·mm about +z, N along +z).
     torque_bottom, tension_bottom: the same for the bottom mandrel (≈ −torque, −tension).
@@ -54,7 +54,7 @@ class ClampedModel(Protocol):
 
     def clamp_values(self, n: float, z: float) -> np.ndarray:
         """Values of x[clamped] at winding n (turns) and height z (mm): the exact rigid
-        motions of conventions.md (bottom fixed; top turned by 2π(n − n0), lifted z − z0)."""
+        motions of docs/outputs.md (bottom fixed; top turned by 2π(n − n0), lifted z − z0)."""
         ...
 
     def energy(self, x: np.ndarray) -> float:

@@ -17,7 +17,7 @@ Four solvers share one convergence test and one block split of the tangent:
 Convergence (all): ‖g_f‖ ≤ tol · max(‖g_c‖, force_floor), i.e. relative to the reaction
 scale at the clamps, in the units of the gradient (N for the FE rod). An absolute
 tolerance fails on the nearly incompressible rod, whose residual stagnates near 2.5e-8 N
-(pitfalls.md). When the residual has reached its round-off floor — it stopped falling
+(docs/design-notes.md). When the residual has reached its round-off floor — it stopped falling
 (less than a factor 2 in one iteration) while already below ``stagnation_ratio · tol ·
 scale`` — the state is accepted and flagged ``stagnated``. A residual at the level
 floating point cannot resolve (10·eps·sqrt(n_f)·max|H_ii|·max|x|) is accepted as

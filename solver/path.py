@@ -4,7 +4,7 @@
 waypoints in (n, z) and hands every converged, stable state to ``on_step`` as soon as
 it is found. One load step from the equilibrium x_A at (n_A, z_A) to (n_B, z_B):
 
-1. Predictor — from the tangent factorised at x_A (pitfalls.md: a kinematic predictor
+1. Predictor — from the tangent factorised at x_A (docs/design-notes.md: a kinematic predictor
    changes the volume of the incompressible rod; these do not): 'quadratic',
    x_A + h·t + h²·q with t = −H_ff⁻¹H_fc·c' the response to the clamp velocity and q the
    curvature fitted to the state before on the same segment; 'linear' (default), the

@@ -178,7 +178,7 @@ def _cached(fe_model) -> dict:
 
 def clamp_traction_loads(fe_model, x: np.ndarray) -> dict[str, float]:
     """Clamp loads from the stress at the dof vector x (mm) of ``fe_model``
-    (``solver.hyperelastic.FERod``), signs of conventions.md (the mandrel on the rod).
+    (``solver.hyperelastic.FERod``), signs of docs/outputs.md (the mandrel on the rod).
 
     ``torque_traction``, ``tension_traction``: top clamp, from the band integral
     (module docstring), N·mm about +z and N along +z — what history.csv records;

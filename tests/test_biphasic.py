@@ -328,7 +328,7 @@ def test_left_handed_rod_mirrors_the_right_handed_one():
     pl, pr = bp.phase_diagram(LEFT, zl), bp.phase_diagram(RIGHT, zl)
     np.testing.assert_allclose(pl["n_over_n0_upper"], pr["n_over_n0_upper"], rtol=1e-12)
     np.testing.assert_allclose(pl["torque_upper"], -pr["torque_upper"], rtol=1e-12)
-    # On the plateau the torque opposes the natural chirality (conventions.md).
+    # On the plateau the torque opposes the natural chirality (docs/outputs.md).
     assert bp.equilibrium(RIGHT, 0, 0.82 * RIGHT.length).torque < 0
     assert bp.equilibrium(LEFT, 0, 0.82 * LEFT.length).torque > 0
 

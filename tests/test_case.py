@@ -17,7 +17,7 @@ from casemodel.case import (
 def test_defaults_are_the_papers_rod():
     g = default_case().geometry
     assert (g.radius, g.pitch, g.thickness, g.coils) == (3.9, 4.7, 1.7, 9.5)
-    # conventions.md: z0/L ≈ 0.19 for the paper's rod (the paper rounds to 0.2)
+    # docs/outputs.md: z0/L ≈ 0.19 for the paper's rod (the paper rounds to 0.2)
     assert g.z0 / g.length == pytest.approx(0.1884, abs=1e-4)
     # z0/L = τ0 / sqrt(κ0² + τ0²) (paper, after eq. 6)
     assert g.z0 / g.length == pytest.approx(g.tau0 / math.hypot(g.kappa0, g.tau0), rel=1e-14)

@@ -54,7 +54,7 @@ def _newton(model, x, fixed, tol=1e-8, max_iterations=30):
     """Test-local Newton on the dofs not in ``fixed``, with energy backtracking.
     Convergence: |g_free|_inf ≤ tol · |g_fixed|_inf (relative to the reactions: the
     round-off floor of the residual is ~1e-13 N on these meshes at K = 2000 μ, against
-    reactions ≥ 1e-4 N; on the paper's rod it is larger, pitfalls.md)."""
+    reactions ≥ 1e-4 N; on the paper's rod it is larger, docs/design-notes.md)."""
     free = np.setdiff1d(np.arange(model.n_dofs), fixed)
     e, g, H = model.energy_gradient_hessian(x)
     for _ in range(max_iterations):
@@ -454,7 +454,7 @@ def test_helix_mandrels_balance_and_energy_balance(helix):
 
 def _solve_step(model, x, n, z):
     """One increment: the linearised response to the clamp increment at the previous
-    equilibrium as predictor (pitfalls.md), then the test Newton."""
+    equilibrium as predictor (docs/design-notes.md), then the test Newton."""
     free = np.setdiff1d(np.arange(model.n_dofs), model.clamped)
     cl = model.clamped
     dc = model.clamp_values(n, z) - x[cl]

@@ -38,7 +38,7 @@ SPECS = [COARSE, MeshSpec(order=1, elements_per_coil=12)]
 
 
 def helix_point(g: Geometry, s: np.ndarray) -> np.ndarray:
-    """Analytic centerline point at arclength s (conventions.md)."""
+    """Analytic centerline point at arclength s (docs/outputs.md)."""
     if g.straight:
         return np.stack([0 * s, 0 * s, s], axis=1)
     th = s / math.hypot(g.radius, g.c)
@@ -116,7 +116,7 @@ def test_end_faces_are_perpendicular_to_the_tangent(g):
 
 
 def test_left_handed_mesh_is_the_mirror_image():
-    """n0 < 0 is the mirror y → −y of n0 > 0 (conventions.md): same node set mirrored,
+    """n0 < 0 is the mirror y → −y of n0 > 0 (docs/outputs.md): same node set mirrored,
     same arclengths, section coordinates (u, v) → (u, −v) (B is a pseudo-vector)."""
     r, l_ = mesh_of(RIGHT, COARSE), mesh_of(LEFT, COARSE)
     mirrored = r.points * [1, -1, 1]

@@ -263,7 +263,7 @@ def test_greenhill_buckling_torque_converges_at_second_order():
 
 
 def test_loads_are_the_derivatives_of_the_energy():
-    """dE = 2π M dn + T dz (conventions.md) by central differences of equilibrium
+    """dE = 2π M dn + T dz (docs/outputs.md) by central differences of equilibrium
     energies; 1e-5 relative covers the Newton tolerance and the O(δ²) truncation."""
     rod = _short_helix(epc=10)
     geo = case_from_dict({"geometry": {"coils": 2.0}}).geometry
