@@ -87,10 +87,8 @@ def solve(case: Case | str | Path, directory: str | Path, *, resume: bool = Fals
 
     Parameters
     ----------
-    case : Case, str or pathlib.Path
-        The case, or a case directory or case.toml to load it from.
-    directory : str or pathlib.Path
-        The case directory (see :func:`mesh`).
+    case, directory
+        The case and its case directory, as for :func:`mesh`.
     resume : bool
         Continue an interrupted solve from its checkpoint (of the same case).
     overwrite : bool
@@ -133,10 +131,8 @@ def kirchhoff(case: Case | str | Path, directory: str | Path, *,
 
     Parameters
     ----------
-    case : Case, str or pathlib.Path
-        The case, or a case directory or case.toml to load it from.
-    directory : str or pathlib.Path
-        The case directory (see :func:`mesh`).
+    case, directory
+        The case and its case directory, as for :func:`mesh`.
     overwrite : bool
         Replace existing rod results (without it they are a CaseError).
 
@@ -173,10 +169,9 @@ def run(case: Case | str | Path, directory: str | Path, *, stages: Iterable[str]
 
     Parameters
     ----------
-    case : Case, str or pathlib.Path
-        The case, or a case directory or case.toml to load it from.
-    directory : str or pathlib.Path
-        The case directory: created when absent, case.toml written there.
+    case, directory
+        The case and its case directory, as for :func:`mesh`: the directory is
+        created when absent, and case.toml written there.
     stages : iterable of str
         Which of ``STAGES`` to run; they run in that order whatever the order given.
     resume : bool
