@@ -119,3 +119,44 @@ def test_run_names_the_stages_it_knows(tmp_path):
     with pytest.raises(ValueError, match="allowed mesh, solve, kirchhoff, post"):
         helixfem.run(helixfem.Case(), tmp_path, stages=("mesh", "plot"))
     assert not (tmp_path / "case.toml").exists()
+
+
+# a step that Newton cannot converge in one iteration, and no room to cut it: the
+# follower stops after the first states of the stretch (3 states, seconds on hex8)
+STOPS = """
+[geometry]
+coils = 1.5
+[mesh]
+order = 1
+core_divisions = 1
+ring_divisions = 1
+elements_per_coil = 8
+[protocol]
+path = [[1.5, 0.35]]
+initial_step = 0.05
+min_step = 0.05
+max_step = 0.05
+[solver]
+linear_solver = "superlu"
+max_iterations = 1
+soft_mode_split = false
+"""
+
+
+def test_a_solve_that_stops_raises_solve_error_and_the_command_exits_1(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "case.toml").write_text(STOPS)
+    with pytest.raises(helixfem.SolveError, match="min_step") as info:
+        helixfem.solve(tmp_path, tmp_path, progress=False)
+    assert info.value.directory == tmp_path
+    result = helixfem.open_results(tmp_path)
+    assert len(result.history["n"]) >= 2  # the converged states are kept
+    assert result.solve["completed"] is False and "min_step" in result.solve["stopped"]
+    proc = subprocess.run([sys.executable, "-m", "helixfem", "solve", str(tmp_path),
+                           "--overwrite"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 1, proc.stderr
+    assert "solve: stopped:" in proc.stdout and "Traceback" not in proc.stderr
+    again = helixfem.open_results(tmp_path)
+    np.testing.assert_array_equal(again.history["torque"], result.history["torque"])
