@@ -58,13 +58,46 @@ class CaseError(ValueError):
         self.key = key
 
 
-def _key(default, doc, *, check=None, allowed=None, kind=None):
+def _key(default, doc, *, check=None, allowed=None, kind=None, run_only="", physics=""):
     """A case key: default value, documentation, a range check ``check(value) -> bool``
-    described by the string ``allowed``, and the accepted Python type(s) ``kind``."""
+    described by the string ``allowed``, and the accepted Python type(s) ``kind``.
+
+    Every key is a physics key (one that changes the equilibria a run finds, so that
+    ``--resume`` refuses a change of it) unless ``run_only`` says why it only changes
+    how the run proceeds; ``physics`` may say why a key that looks run-only is not. A
+    key added without either is a physics key: the safe side."""
     return field(
         default=default,
-        metadata={"doc": doc, "check": check, "allowed": allowed, "kind": kind},
+        metadata={"doc": doc, "check": check, "allowed": allowed, "kind": kind,
+                  "run_only": run_only, "physics": physics},
     )
+
+
+# why the step sizes are run-only keys: each state is an equilibrium of the same rod on
+# the same path, whatever the step that reached it
+_SAMPLED = "where the states are sampled along the same path, not what they are"
+
+#: why the keys of a table change the equilibria, for the physics keys that say nothing
+PHYSICS_TABLES = {
+    "geometry": "the rod's natural shape",
+    "material": "the rod's material law",
+    "mesh": "the discretisation of the rod",
+    "protocol": "the loading path",
+    "solver": "the converged states",
+    "output": "what is kept",
+    "rod": "the Kirchhoff rod model's discretisation",
+}
+
+# the solver keys that change only the way Newton reaches a state: the converged states
+# differ within the tolerance, and near a bifurcation Newton may reach another branch
+_NEWTON_PATH = ("where Newton starts or how it moves: the converged states differ within "
+                "the tolerance, and near a bifurcation it may reach another branch")
+# the snap's descent keys: they only change which minimum a snap's descent may find, but
+# that minimum is the state after the snap
+_SNAP_MINIMUM = ("which minimum a snap's descent may find, the state after the snap: a "
+                 "physics key to be safe")
+# threads and the linear solver: the same equations, another order of the sums
+_ROUND_OFF = "round-off only (far below the Newton tolerance): the same equations solved"
 
 
 def _positive(x):
@@ -214,13 +247,19 @@ class Protocol:
     path: tuple = _key((), "waypoints [[n, z_over_L], ...] after the natural state",
                        kind=(list, tuple))
     initial_step: float = _key(0.004, "first step, in (n/|n0|, z/L) units",
-                               check=_positive, allowed="> 0")
+                               check=_positive, allowed="> 0",
+                               run_only="the first step and the first after a snap: "
+                               f"{_SAMPLED} and how finely a snap is located")
     min_step: float = _key(1e-5, "smallest step before the run stops",
-                           check=_positive, allowed="> 0")
-    max_step: float = _key(0.02, "largest step", check=_positive, allowed="> 0")
+                           check=_positive, allowed="> 0",
+                           run_only="when the follower gives up (and how finely a snap is "
+                           "located): a run that stopped may continue with a smaller one")
+    max_step: float = _key(0.02, "largest step", check=_positive, allowed="> 0",
+                           run_only=f"how far apart the states may be: {_SAMPLED}")
     stretch_max_step: float = _key(
         0.0, "largest step on the segments at constant n (the stretch); 0: max_step",
-        check=_nonneg, allowed=">= 0 (0: max_step)")
+        check=_nonneg, allowed=">= 0 (0: max_step)",
+        run_only=f"max_step on the stretch: {_SAMPLED}")
 
     def waypoints(self, geometry: Geometry) -> list[tuple[float, float]]:
         """All vertices of the path as (n, z/L), starting with the natural state."""
@@ -243,40 +282,52 @@ class SolverSpec:
     """Nonlinear and linear solver settings of the FE solver."""
 
     tolerance: float = _key(1e-8, "Newton tolerance on |residual| / reaction scale",
-                            check=lambda x: 0 < x < 1, allowed="in (0, 1)")
+                            check=lambda x: 0 < x < 1, allowed="in (0, 1)",
+                            physics="the converged states differ by up to the tolerance")
     max_iterations: int = _key(20, "Newton iterations before the step is cut",
-                               check=lambda x: 1 <= x <= 200, allowed="an integer in [1, 200]")
+                               check=lambda x: 1 <= x <= 200, allowed="an integer in [1, 200]",
+                               run_only="Newton's budget per step: a step that needs more "
+                               f"is cut, which changes {_SAMPLED}")
     linear_solver: str = _key("auto", "sparse direct solver: 'auto' is PARDISO's LDLᵀ "
                               "with its analysis kept when pypardiso is installed (else "
                               "SuperLU; the banded LU on the rod model's tangent)",
                               check=lambda x: x in ("auto", "superlu", "pardiso"),
-                              allowed="'auto', 'superlu' or 'pardiso'")
-    stability: bool = _key(True, "check the lowest eigenvalues of every reported state")
+                              allowed="'auto', 'superlu' or 'pardiso'",
+                              run_only=f"{_ROUND_OFF} by another direct method")
+    stability: bool = _key(True, "check the lowest eigenvalues of every reported state",
+                           physics="without it unstable states are followed and reported, "
+                           "and no snap is made")
     quadrature_order: int = _key(0, "Gauss order (0: the element's default)",
-                                 check=lambda x: 0 <= x <= 10, allowed="an integer in [0, 10]")
+                                 check=lambda x: 0 <= x <= 10, allowed="an integer in [0, 10]",
+                                 physics="another discrete model")
     predictor: str = _key(
         "quadratic",
         "load-step predictor: linear (linearised response to the clamp increment) or "
         "quadratic (plus the curvature fitted to the previous state; a resumed run is "
         "bit-for-bit only if the checkpoint keeps that state)",
-        check=lambda x: x in ("linear", "quadratic"), allowed="'linear' or 'quadratic'")
+        check=lambda x: x in ("linear", "quadratic"), allowed="'linear' or 'quadratic'",
+        physics=_NEWTON_PATH)
     section_rotations: bool = _key(
         True, "the FE solvers move each cross-section by its exact rigid rotation "
-        "(solver.chart.section_rotation_move) instead of by the linearised step")
+        "(solver.chart.section_rotation_move) instead of by the linearised step",
+        physics=_NEWTON_PATH)
     soft_mode_split: bool = _key(
         True, "from a state with one soft mode, correct a step first with that mode's "
         "amplitude split off as a scalar unknown (solver.newton.soft_mode_solve), then "
-        "by the energy descent, then Newton")
+        "by the energy descent, then Newton", physics=_NEWTON_PATH)
     threads: int = _key(
         0, "threads evaluating the FE element kernels (0: the cores this process may use; "
         "PARDISO's threads are MKL_NUM_THREADS's)",
-        check=lambda x: 0 <= x <= 256, allowed="an integer in [0, 256]")
+        check=lambda x: 0 <= x <= 256, allowed="an integer in [0, 256]",
+        run_only=f"{_ROUND_OFF} by more or fewer threads")
     snap_iterations: int = _key(
         20000,
         "iteration budget of a snap's energy descent (the coarse fig3 rod's injection took "
         "more than 6 000; a descent stopped by the budget or interrupted resumes from its "
         "last saved iterate with --resume, with a new budget)",
-        check=lambda x: 1 <= x <= 10**7, allowed="an integer in [1, 10000000]")
+        check=lambda x: 1 <= x <= 10**7, allowed="an integer in [1, 10000000]",
+        run_only="the iteration budget of a snap's descent, which resumes from its saved "
+        "iterate with a new budget")
     snap_softest_bulk_ratio: float = _key(
         200.0,
         "K/μ of the softest rod a snap's descent goes through first (then ×10 up to the "
@@ -284,14 +335,16 @@ class SolverSpec:
         "the K/μ = 20 stage went back to the symmetric state on all three fig2 injections "
         "and K/μ = 200 alone carried each (fig2-z082's in its second round); on the ci rod "
         "20 is the faster start (166 against 237 iterations, the same minimum)",
-        check=lambda x: 1 <= x <= 1e6, allowed="a number in [1, 1e6]")
+        check=lambda x: 1 <= x <= 1e6, allowed="a number in [1, 1e6]",
+        physics=_SNAP_MINIMUM)
     snap_seed: str = _key(
         "rod",
         "start of a snap's descent: 'rod', the Kirchhoff rod's state beyond the same event "
         "carried onto the mesh (kirchhoff.seed), kept where its descent ends stable, below "
         "the snap's start and with another perversion count, else the descent from the "
         "critical state; 'none', that descent alone",
-        check=lambda x: x in ("rod", "none"), allowed="'rod' or 'none'")
+        check=lambda x: x in ("rod", "none"), allowed="'rod' or 'none'",
+        physics=_SNAP_MINIMUM)
 
 
 @dataclass(frozen=True)
@@ -299,9 +352,10 @@ class OutputSpec:
     """What the solver writes."""
 
     vtu_every: int = _key(1, "write a VTU frame every k-th converged step (0: none)",
-                          check=_nonneg, allowed=">= 0")
+                          check=_nonneg, allowed=">= 0", run_only="which states get a frame")
     checkpoint_every: int = _key(1, "replace the checkpoint every k-th converged step",
-                                 check=lambda x: x >= 1, allowed=">= 1")
+                                 check=lambda x: x >= 1, allowed=">= 1",
+                                 run_only="how often the checkpoint is replaced")
 
 
 @dataclass(frozen=True)
@@ -540,3 +594,26 @@ def schema_rows():
     for table, cls in _TABLE_CLASSES.items():
         for f in dataclasses.fields(cls):
             yield table, f.name, f.default, f.metadata["allowed"] or "", f.metadata["doc"]
+
+
+def resume_rows():
+    """(table, key, kind, why) for every key: kind is "physics" (it changes the
+    equilibria a run finds: ``--resume``, ``kirchhoff`` and ``post`` refuse results made
+    with another value) or "run" (it only changes how the run proceeds: it may change
+    on a resume, which records the change); why says so. The docs' table of what a
+    resume accepts."""
+    for table, cls in _TABLE_CLASSES.items():
+        for f in dataclasses.fields(cls):
+            run_only = f.metadata["run_only"]
+            if run_only:
+                yield table, f.name, "run", run_only
+            else:
+                yield table, f.name, "physics", f.metadata["physics"] or PHYSICS_TABLES[table]
+
+
+def is_run_only(table: str, key: str) -> bool:
+    """True when ``[table] key`` only changes how a run proceeds (see :func:`resume_rows`);
+    False for a physics key, and for a key this version does not know (the safe side)."""
+    cls = _TABLE_CLASSES.get(table)
+    fields = {f.name: f for f in dataclasses.fields(cls)} if cls is not None else {}
+    return key in fields and bool(fields[key].metadata["run_only"])

@@ -3,20 +3,34 @@
 The public Python API (helixfem.api): :func:`load_case` reads a case, :func:`run` runs
 its stages into a case directory (or :func:`mesh`, :func:`solve`, :func:`kirchhoff`,
 :func:`post` one at a time), and :func:`open_results` reads a directory's results back
-as a :class:`Result`. Bad input raises :class:`CaseError`, naming the key.
+as a :class:`Result`. Bad input raises :class:`CaseError`, naming the key; a case
+directory in use by another process :class:`LockError` (a CaseError); a failed write
+(a full disk) :class:`WriteError` (an OSError).
 """
 
 from casemodel.case import Case, CaseError, load_case
 from helixfem._version import __version__
-from helixfem.api import STAGES, SolveError, kirchhoff, mesh, post, run, solve
+from helixfem.api import (
+    STAGES,
+    LockError,
+    SolveError,
+    WriteError,
+    kirchhoff,
+    mesh,
+    post,
+    run,
+    solve,
+)
 from helixfem.results import Result, open_results
 
 __all__ = [
     "STAGES",
     "Case",
     "CaseError",
+    "LockError",
     "Result",
     "SolveError",
+    "WriteError",
     "__version__",
     "kirchhoff",
     "load_case",

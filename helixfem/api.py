@@ -11,22 +11,30 @@ its results read back.
 The command line (helixfem.cli) is a thin layer on these functions. Their messages go
 to the ``logging`` logger "helixfem" at INFO (the command line prints them); the
 progress bar of the solve goes to stderr.
+
+Each function holds the case directory's lock (helixfem.lock) while it writes there: a
+second process on the same directory gets a LockError (a CaseError) naming the holder.
+A write that fails (a full disk, an I/O error) raises helixfem.casedir.WriteError (an
+OSError) naming the file; the files are as they were before it.
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Iterable
+from contextlib import contextmanager
 from pathlib import Path
 
 from casemodel.case import Case, CaseError, case_hash, load_case
 from casemodel.case_toml import case_toml_text
 from casemodel.layout import CaseDir
 from helixfem import stages as _stages
-from helixfem.casedir import ensure_dir
+from helixfem.casedir import WriteError, ensure_dir
+from helixfem.lock import LockError, case_lock
 from helixfem.results import Result, open_results
 
-__all__ = ["STAGES", "SolveError", "kirchhoff", "mesh", "post", "run", "solve"]
+__all__ = ["STAGES", "LockError", "SolveError", "WriteError", "kirchhoff", "mesh", "post",
+           "run", "solve"]
 
 #: the stages of a run, in their order
 STAGES = ("mesh", "solve", "kirchhoff", "post")
@@ -72,10 +80,13 @@ def mesh(case: Case | str | Path, directory: str | Path, *, overwrite: bool = Fa
     ------
     CaseError
         Bad input: the case, a directory that cannot be written, a case.toml there that
-        holds another case, a mesh of another case with results on it.
+        holds another case, a mesh of another case with results on it; a LockError when
+        another process works in the directory.
+    WriteError
+        A write failed (a full disk, an I/O error).
     """
-    cdir, case = _case_directory(case, directory, overwrite)
-    _stages.mesh_stage(cdir, case, overwrite=overwrite, say=_log.info)
+    with _case_directory(case, directory, overwrite, "mesh") as (cdir, case):
+        _stages.mesh_stage(cdir, case, overwrite=overwrite, say=_log.info)
     return open_results(cdir.root)
 
 
@@ -90,7 +101,9 @@ def solve(case: Case | str | Path, directory: str | Path, *, resume: bool = Fals
     case, directory
         The case and its case directory, as for :func:`mesh`.
     resume : bool
-        Continue an interrupted solve from its checkpoint (of the same case).
+        Continue an interrupted solve from its checkpoint: the physics keys of the case
+        must be those the run started from (casemodel.case.resume_rows); the run-only
+        keys changed since are recorded in solve.json's session.
     overwrite : bool
         Replace existing results (without it, and without ``resume``, existing results
         are a CaseError).
@@ -106,16 +119,21 @@ def solve(case: Case | str | Path, directory: str | Path, *, resume: bool = Fals
     Raises
     ------
     CaseError
-        Bad input (see :func:`mesh`); ``resume`` and ``overwrite`` together.
+        Bad input (see :func:`mesh`); ``resume`` and ``overwrite`` together; a resume
+        on other physics (the message names each changed key) or from a file of the
+        run that cannot be read (the message names it and what to do).
     SolveError
         The follower had to stop; the converged states are kept.
+    WriteError
+        A write failed (a full disk, an I/O error): the message names the file and the
+        last saved step, from which ``resume=True`` continues.
     KeyboardInterrupt
         Interrupted (Ctrl-C, SIGTERM): the converged states are kept and
         ``resume=True`` continues.
     """
-    cdir, case = _case_directory(case, directory, overwrite)
-    code = _stages.solve_stage(cdir, case, resume=resume, overwrite=overwrite,
-                               say=_log.info, progress=progress)
+    with _case_directory(case, directory, overwrite, "solve") as (cdir, case):
+        code = _stages.solve_stage(cdir, case, resume=resume, overwrite=overwrite,
+                                   say=_log.info, progress=progress)
     if code != 0:
         solve_info = open_results(cdir.root).solve or {}
         raise SolveError(f"the solve stopped: {solve_info.get('stopped', '')}; the converged "
@@ -140,9 +158,15 @@ def kirchhoff(case: Case | str | Path, directory: str | Path, *,
     -------
     Result
         The directory's results, ``rod`` and ``biphasic`` among them.
+
+    Raises
+    ------
+    CaseError
+        Bad input (see :func:`mesh`); FE results in the directory made from other
+        physics (the message names each changed key).
     """
-    cdir, case = _case_directory(case, directory, overwrite)
-    _stages.kirchhoff_stage(cdir, case, overwrite=overwrite, say=_log.info)
+    with _case_directory(case, directory, overwrite, "kirchhoff") as (cdir, case):
+        _stages.kirchhoff_stage(cdir, case, overwrite=overwrite, say=_log.info)
     return open_results(cdir.root)
 
 
@@ -154,11 +178,18 @@ def post(directory: str | Path) -> Result:
     -------
     Result
         The directory's results, ``summary`` among them.
+
+    Raises
+    ------
+    CaseError
+        Not a case directory; results made from other physics than case.toml's; a
+        result file that cannot be read (the message names it and what to do).
     """
     from helixfem.casedir import open_case
 
     cdir, case = open_case(directory)
-    _stages.post_stage(cdir, case, say=_log.info)
+    with case_lock(cdir.root, "post"):
+        _stages.post_stage(cdir, case, say=_log.info)
     return open_results(cdir.root)
 
 
@@ -200,27 +231,41 @@ def run(case: Case | str | Path, directory: str | Path, *, stages: Iterable[str]
     if unknown:
         raise ValueError(f"unknown stage(s) {', '.join(sorted(unknown))}: "
                          f"allowed {', '.join(STAGES)}")
-    cdir, case = _case_directory(case, directory, overwrite)
-    if "mesh" in wanted:
-        mesh(case, cdir.root, overwrite=overwrite or resume)
-    if "solve" in wanted:
-        solve(case, cdir.root, resume=resume, overwrite=overwrite, progress=progress)
-    if "kirchhoff" in wanted:
-        kirchhoff(case, cdir.root, overwrite=True)
-    if "post" in wanted:
-        post(cdir.root)
+    with _case_directory(case, directory, overwrite, "run") as (cdir, case):
+        if resume and "solve" in wanted:
+            _check_resume_first(cdir, case)
+        if "mesh" in wanted:
+            mesh(case, cdir.root, overwrite=overwrite or resume)
+        if "solve" in wanted:
+            solve(case, cdir.root, resume=resume, overwrite=overwrite, progress=progress)
+        if "kirchhoff" in wanted:
+            kirchhoff(case, cdir.root, overwrite=True)
+        if "post" in wanted:
+            post(cdir.root)
     return open_results(cdir.root)
+
+
+def _check_resume_first(cdir: CaseDir, case: Case) -> None:
+    """Before a resumed run re-meshes: the checks of the solve's resume (the physics
+    among them), so that a refused resume leaves the run's mesh as it is."""
+    from helixfem.resume import check_resume
+    from helixfem.solve_stage import RESULT_FILES
+
+    if any((cdir.results / f).exists() for f in RESULT_FILES):
+        check_resume(cdir, case, say=_log.info, dry=True)
 
 
 # ---------------------------------------------------------------------------- directory
 
 
-def _case_directory(case: Case | str | Path, directory: str | Path,
-                    replace: bool) -> tuple[CaseDir, Case]:
-    """The case directory ``directory`` made ready for ``case``: created when absent,
-    with case.toml written when it has none. An existing case.toml stays as it is (its
-    comments with it) when it holds the same case; one of another case is an error
-    unless ``replace`` (overwrite), which writes the new one."""
+@contextmanager
+def _case_directory(case: Case | str | Path, directory: str | Path, replace: bool,
+                    stage: str):
+    """The case directory ``directory`` made ready for ``case``, with its lock held for
+    ``stage`` in the ``with`` block: created when absent, with case.toml written when it
+    has none. An existing case.toml stays as it is (its comments with it) when it holds
+    the same case; one of another case is an error unless ``replace`` (overwrite), which
+    writes the new one. Yields (CaseDir, Case)."""
     if not isinstance(case, Case):
         case = load_case(case)
     cdir = CaseDir(Path(directory))
@@ -228,6 +273,12 @@ def _case_directory(case: Case | str | Path, directory: str | Path,
         raise CaseError(f"'{cdir.root}' is not a directory: a case is a directory holding "
                         "case.toml")
     ensure_dir(cdir.root)
+    with case_lock(cdir.root, stage):
+        yield _case_file(cdir, case, replace), case
+
+
+def _case_file(cdir: CaseDir, case: Case, replace: bool) -> CaseDir:
+    """``cdir`` once its case.toml holds ``case`` (see :func:`_case_directory`)."""
     if cdir.case_file.exists():
         try:
             same = case_hash(load_case(cdir.root)) == case_hash(case)
@@ -236,7 +287,7 @@ def _case_directory(case: Case | str | Path, directory: str | Path,
                 raise
             same = False
         if same:
-            return cdir, case
+            return cdir
         if not replace:
             raise CaseError(f"'{cdir.case_file}' holds another case: pass overwrite=True to "
                             "replace it (and the results computed from it), or choose "
@@ -245,4 +296,4 @@ def _case_directory(case: Case | str | Path, directory: str | Path,
 
     atomic_write_text(cdir.case_file, case_toml_text(
         case, "written by helixfem: every key of the case, defaults included"))
-    return cdir, case
+    return cdir

@@ -24,6 +24,61 @@ def open_case(path: str | Path) -> tuple[CaseDir, Case]:
     return CaseDir(root), case
 
 
+class WriteError(OSError):
+    """A case directory could not be written (a full disk, an I/O error): the message
+    names the file and what is saved; the files are as they were before that write
+    (solver.output), so the stage can be run again (a solve resumed) once it is fixed.
+    ``str()`` is the message alone; ``errno`` and ``filename`` are those of the failure."""
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+
+def write_error(exc: OSError, what_is_saved: str) -> WriteError:
+    """One line from a failed write ``exc`` (its ``filename``): what failed, which file,
+    ``what_is_saved`` (and what to do)."""
+    where = f": '{exc.filename}'" if exc.filename else ""
+    err = WriteError(exc.errno, f"{exc.strerror or exc}{where}; {what_is_saved}")
+    err.filename = exc.filename
+    return err
+
+
+def remove_temporary_files(cdir: CaseDir) -> list[Path]:
+    """Remove the temporary files of interrupted atomic writes (``.NAME.tmpPID``,
+    solver.output) in the case directory and its results/ and mesh/: with the case's
+    lock held, no write of another process is under way. Returns what was removed."""
+    removed = []
+    for folder in (cdir.root, cdir.results, cdir.mesh):
+        for p in folder.glob(".*.tmp*") if folder.is_dir() else ():
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
+def mesh_problem(mesh_dir: Path, case: Case) -> str:
+    """'' when ``mesh_dir`` holds the mesh of ``case`` unchanged since it was written
+    (mesh.io.mesh_matches), else why not: built from other [geometry] or [mesh] keys,
+    or damaged (a file that differs from its checksum in helix.json, or a helix.json
+    that cannot be read)."""
+    import dataclasses
+    import json
+
+    from mesh.io import JSON_NAME, mesh_matches
+
+    if mesh_matches(mesh_dir, case.geometry, case.mesh):
+        return ""
+    try:
+        record = json.loads((mesh_dir / JSON_NAME).read_text(encoding="utf-8"))
+        built_for = (record["geometry"], record["mesh"])
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        return (f"'{mesh_dir}' is damaged ('{mesh_dir / JSON_NAME}', the record of what it "
+                "was built from, cannot be read)")
+    if built_for != (dataclasses.asdict(case.geometry), dataclasses.asdict(case.mesh)):
+        return f"'{mesh_dir}' was not built from this case.toml ([geometry] or [mesh] differ)"
+    return (f"'{mesh_dir}' is damaged (its mesh files differ from the checksums that "
+            f"'{mesh_dir / JSON_NAME}' recorded when they were written)")
+
+
 def ensure_dir(path: Path) -> Path:
     try:
         path.mkdir(parents=True, exist_ok=True)

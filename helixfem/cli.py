@@ -8,9 +8,23 @@
     helixfem sweep SWEEP       many variants of a base case, through dask.distributed
     helixfem compare CASE...   several cases side by side (the paper's Fig. 2, a table)
 
-Bad input exits with status 2 and one message; an interrupted solve exits 130 after
-saving; a solve that cannot continue (step below the minimum) exits 1, keeping every
-converged step.
+Exit status:
+
+    0    done
+    1    the solve could not continue (a step below [protocol] min_step); every
+         converged step is kept
+    2    bad input, one message naming the key or file and what to do: case.toml, a
+         case directory in use by another process (the message names it: pid, host,
+         start), a --resume on other physics than the run's (each changed key with its
+         old and new value), a file of the run that cannot be read
+    74   a write failed: no space left on the device, or an I/O error; the message
+         names the file and the last saved step, no temporary file is left, and
+         `helixfem solve CASE --resume` continues exactly once it is fixed
+         (74 is EX_IOERR of sysexits.h)
+    130  interrupted (Ctrl-C, SIGTERM) after saving; --resume continues
+
+Every command that writes a case directory holds its lock (CASE/.helixfem.lock) while it
+runs; a lock left by a process that died is taken over, with a message.
 """
 
 from __future__ import annotations
@@ -28,6 +42,7 @@ from helixfem import __version__
 
 EXIT_INPUT = 2
 EXIT_FAILED = 1
+EXIT_IO = 74  # EX_IOERR (sysexits.h): a full disk, an I/O error
 EXIT_INTERRUPTED = 130
 
 
@@ -133,7 +148,8 @@ def cmd_sweep(sweep_file: str, scheduler: str | None, workers: int) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="helixfem", description=__doc__.split("\n\n")[0])
+    p = _Parser(prog="helixfem", description=__doc__.split("\n\n")[0],
+                epilog=_exit_statuses(), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"helixfem {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -180,6 +196,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _exit_statuses() -> str:
+    """The exit statuses and the lock, from this module's docstring, for --help."""
+    return "\n\n".join(__doc__.split("\n\n")[1:]).strip()
+
+
 def _terminate(signum, frame):
     """SIGTERM (``kill PID``) stops a run the way Ctrl-C does: the step being written is
     finished (solver.path), solve.json records the stop, and --resume continues."""
@@ -210,6 +231,16 @@ def main(argv: list[str] | None = None) -> int:
     except CaseError as exc:
         print(f"helixfem: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except OSError as exc:  # a write the stages could not make: the disk, not the input
+        from helixfem.casedir import WriteError
+
+        if isinstance(exc, WriteError):
+            msg = str(exc)
+        else:
+            where = f": '{exc.filename}'" if exc.filename else ""
+            msg = f"{exc.strerror or exc}{where}; run the command again once it is fixed"
+        print(f"helixfem: error: {msg}", file=sys.stderr)
+        return EXIT_IO
     except KeyboardInterrupt:
         print("\nhelixfem: interrupted; converged steps are saved (continue with --resume)",
               file=sys.stderr)

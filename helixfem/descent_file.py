@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.output import read_checkpoint, write_checkpoint
+from solver.output import write_checkpoint
 from solver.path import DescentStore
 
 __all__ = ["DescentFile"]
@@ -61,10 +61,10 @@ class DescentFile(DescentStore):
             self.on_write()
 
     def _read(self):
+        from helixfem.resume import read_descent
+
         self._last = time.monotonic()  # the interval counts from the descent's start
-        if not self.path.exists():
-            return None
-        return read_checkpoint(self.path)
+        return read_descent(self.path)  # CaseError naming the file when it is damaged
 
     def load(self, step, n, z, n_dofs):
         d = self._read()

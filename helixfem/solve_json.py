@@ -29,6 +29,8 @@ class SolveReport:
     wall_time: float = 0.0
     resumed_from: int | None = None
     time: dict = field(default_factory=dict)  # solver.profile buckets
+    # the run-only keys changed since the session before: {"table.key": [old, new]}
+    case_changes: dict = field(default_factory=dict)
 
 
 def solve_sessions(path: Path) -> list[dict]:
@@ -80,6 +82,7 @@ def write_solve_json(results: Path, report: SolveReport, profile: Profile,
         time=merged(s.get("time") for s in sessions),
         sessions=sessions,
     )
+    total.pop("case_changes")  # each session's own
     path = Path(results) / "solve.json"
     atomic_write_text(path, json.dumps(total, indent=1, default=float) + "\n")
     return path

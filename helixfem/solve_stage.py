@@ -9,10 +9,17 @@ uninterrupted one. A snap's energy descent (minutes to an hour on the paper's ro
 saves its latest iterate, at most once a minute, to results/descent.npz
 (helixfem.descent_file.DescentFile), so that a run interrupted during a snap resumes
 its descent there instead of from the start; the file is removed once the snap is over.
+
+A resume first reads and checks all of these (helixfem.resume): a file that cannot be
+read, or a case.toml whose physics keys differ from the run's, stops it before anything
+is written. A write that fails (a full disk, an I/O error) stops the solve with a
+helixfem.casedir.WriteError naming the file and the last saved step; the files are
+those of that step (solver.output), so a resume continues exactly.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,11 +27,18 @@ from pathlib import Path
 
 import numpy as np
 
-from casemodel.case import Case, CaseError
+from casemodel.case import Case, CaseError, case_to_dict
 from casemodel.layout import CaseDir
-from helixfem.casedir import prepare_results
+from helixfem.casedir import (
+    mesh_problem,
+    prepare_results,
+    remove_temporary_files,
+    write_error,
+)
 from helixfem.descent_file import DescentFile
 from helixfem.progress import ProgressBar
+from helixfem.provenance import record_stage
+from helixfem.resume import ResumeFrom, check_resume
 from helixfem.solve_json import (
     SolveReport,
     close_killed_session,
@@ -33,7 +47,6 @@ from helixfem.solve_json import (
 )
 from solver.output import (
     HistoryFile,
-    read_checkpoint,
     read_history,
     read_pvd,
     truncate_history,
@@ -44,7 +57,8 @@ from solver.profile import Profile
 
 __all__ = ["RESULT_FILES", "load_or_build_mesh", "solve_case"]
 
-RESULT_FILES = ["history.csv", "checkpoint.npz", "solution.pvd", "descent.npz"]
+RESULT_FILES = ["history.csv", "checkpoint.npz", "checkpoint.previous.npz", "solution.pvd",
+                "descent.npz"]
 
 Say = Callable[[str], None]
 
@@ -72,6 +86,14 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
     int
         0 when the protocol is completed, 1 when the follower had to stop (the message
         names the state); the converged steps are on disk in both cases.
+
+    Raises
+    ------
+    casemodel.CaseError
+        Bad input, a file of the run that cannot be read, a resume on other physics.
+    helixfem.casedir.WriteError
+        A write failed (a full disk, an I/O error): the message names the file and the
+        last saved step; a resume continues from there.
     """
     from solver.fe_case import fe_rod
     from solver.frames import FrameWriter
@@ -79,16 +101,32 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
     from solver.profile import profile_evaluations
 
     resuming = prepare_results(cdir, RESULT_FILES, resume, overwrite)
-    rod_mesh = load_or_build_mesh(case, cdir.mesh, say)
+    remove_temporary_files(cdir)  # a killed write's; the caller holds the case's lock
+    start = check_resume(cdir, case, say) if resuming else None
+    saved = (f"the last saved step is {int(start.ck['step'])} ('{cdir.checkpoint}')"
+             if start is not None else "no step was saved")
+    try:
+        record_stage(cdir.run_json, case, "solve", {"completed": False, "stopped": "running"},
+                     finished=False)
+        rod_mesh = load_or_build_mesh(case, cdir.mesh, say)
+    except OSError as exc:
+        raise write_error(exc, f"{saved}: free space or fix the disk, then run again") \
+            from None
     model = fe_rod(case, rod_mesh)
     profile = Profile()
     profile_evaluations(model, profile)
     frames = FrameWriter(cdir.results, rod_mesh, model)
-    resumed = resume_point(cdir, model.n_dofs, frames, say) if resuming else Resumed()
-    session = Session(cdir.results, profile, resumed.earlier,
-                      resumed.start.step if resumed.start is not None else None)
-    writer = StateWriter(case, cdir, model, rod_mesh, frames,
-                         HistoryFile(cdir.history, append=resuming), resumed.kept, session, say)
+    try:
+        resumed = resume_point(cdir, start, model.n_dofs, frames, say) if start else Resumed()
+        session = Session(cdir.results, profile, resumed.earlier,
+                          resumed.start.step if resumed.start is not None else None)
+        session.report.case_changes = {c.name: [c.old, c.new] for c in resumed.changes}
+        writer = StateWriter(case, cdir, model, rod_mesh, frames,
+                             HistoryFile(cdir.history, append=resuming), resumed.kept,
+                             session, say, resumed.start)
+    except OSError as exc:
+        raise write_error(exc, f"{saved}: free space or fix the disk, then continue with "
+                          f"`helixfem solve {cdir.root} --resume`") from None
     waypoints = waypoints_from_case(case)
     bar = PathProgress(case, waypoints, resumed.start, enabled=progress, stream=progress_stream)
     descent = DescentFile(cdir.results / "descent.npz", on_iterate=bar.snap,
@@ -110,6 +148,9 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
         say(f"solve: stopped: {exc}; {session.report.steps} converged steps kept in "
             f"{cdir.history}")
         return 1
+    except OSError as exc:
+        bar.close()
+        raise writer.failed(exc) from None
     bar.close()
     session.report.completed = result.completed
     report = session.write("")
@@ -125,14 +166,13 @@ def load_or_build_mesh(case: Case, mesh_dir: Path, say: Say):
     """The case's mesh from ``mesh_dir`` (a case's mesh/; built and written there when
     absent)."""
     from mesh.helix import build_rod_mesh
-    from mesh.io import mesh_matches, read_rod_mesh, write_mesh
+    from mesh.io import read_rod_mesh, write_mesh
 
     if (mesh_dir / "helix.vtu").exists() or (mesh_dir / "helix.msh").exists():
-        if not mesh_matches(mesh_dir, case.geometry, case.mesh):
-            raise CaseError(
-                f"'{mesh_dir}' was not built from this case.toml ([geometry] or [mesh] "
-                "differ): run `helixfem mesh CASE --overwrite` first"
-            )
+        problem = mesh_problem(mesh_dir, case)
+        if problem:
+            raise CaseError(f"{problem}: rebuild it with `helixfem mesh "
+                            f"{mesh_dir.parent} --overwrite` first")
         return read_rod_mesh(mesh_dir)
     say(f"solve: no mesh in {mesh_dir}, meshing")
     rod_mesh = build_rod_mesh(case.geometry, case.mesh)
@@ -144,33 +184,41 @@ def load_or_build_mesh(case: Case, mesh_dir: Path, say: Say):
 @dataclass
 class Resumed:
     """Where a solve starts: ``start`` (None: the natural state), the history rows kept
-    from the earlier sessions and those sessions as solve.json recorded them."""
+    from the earlier sessions, those sessions as solve.json recorded them, and the
+    run-only keys changed since (casemodel.case_diff.KeyChange)."""
 
     start: StepRecord | None = None
     kept: list[dict] = field(default_factory=list)
     earlier: list[dict] = field(default_factory=list)
+    changes: list = field(default_factory=list)
 
 
-def resume_point(cdir: CaseDir, n_dofs: int, frames, say: Say) -> Resumed:
-    """The checkpoint of an interrupted solve read back, with the history and the frame
-    list (``frames``: solver.frames.FrameWriter) trimmed back to it."""
+def resume_point(cdir: CaseDir, resume_from: ResumeFrom, n_dofs: int, frames,
+                 say: Say) -> Resumed:
+    """The checkpoint of an interrupted solve, read and checked by
+    helixfem.resume.check_resume, with the history and the frame list (``frames``:
+    solver.frames.FrameWriter) trimmed back to it."""
     from solver.records import record_from_arrays
 
-    if not cdir.checkpoint.exists():
-        raise CaseError(f"'{cdir.results}' has no checkpoint.npz to resume from: "
-                        "run with --overwrite to start again")
-    ck = read_checkpoint(cdir.checkpoint)
+    ck, path = resume_from.ck, resume_from.path
     if ck["x"].shape != (n_dofs,):
-        raise CaseError(f"'{cdir.checkpoint}' does not match the mesh ({ck['x'].shape[0]} "
+        raise CaseError(f"'{path}' does not match the mesh ({ck['x'].shape[0]} "
                         f"dofs, mesh has {n_dofs}): run with --overwrite")
-    start = record_from_arrays(ck)
+    try:
+        start = record_from_arrays(ck)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CaseError(f"'{path}' cannot be read ({type(exc).__name__}: {exc}): restore it, "
+                        "or start again with --overwrite") from None
     truncate_history(cdir.history, int(ck["history_rows"]))
     pvd = cdir.results / "solution.pvd"
     frames.resume(read_pvd(pvd)[: int(ck["frames"])] if pvd.exists() else [])
     kept = read_history(cdir.history)
     earlier = close_killed_session(solve_sessions(cdir.results / "solve.json"), kept)
     say(f"solve: resuming after step {start.step} at n = {start.n:.6g}, z = {start.z:.6g}")
-    return Resumed(start, kept, earlier)
+    if resume_from.changes:
+        say("solve: run-only keys changed since the run started (recorded in solve.json): "
+            + "; ".join(str(c) for c in resume_from.changes))
+    return Resumed(start, kept, earlier, resume_from.changes)
 
 
 class Session:
@@ -205,7 +253,8 @@ class StateWriter:
     session in solve.json."""
 
     def __init__(self, case: Case, cdir: CaseDir, model, rod_mesh, frames,
-                 history: HistoryFile, kept: list[dict], session: Session, say: Say):
+                 history: HistoryFile, kept: list[dict], session: Session, say: Say,
+                 start: StepRecord | None = None):
         from mesh.rodgeometry import section_stations
 
         self.case, self.cdir, self.model, self.rod_mesh = case, cdir, model, rod_mesh
@@ -214,6 +263,11 @@ class StateWriter:
         self.rows = len(kept)
         # the perversion count of the last row, for a continuous event at the next one
         self.perversions = _int_or_none(kept[-1].get("perversions")) if kept else None
+        # the checkpoint's case: a resume compares case.toml with it (helixfem.resume)
+        self.case_record = json.dumps(case_to_dict(case))
+        # the last checkpoint: its step and the session's figures then, which a resume
+        # after a failed write starts from
+        self.saved = (start.step if start is not None else None, 0, 0, 0)
 
     def __call__(self, record: StepRecord) -> None:
         from solver.records import record_to_arrays
@@ -235,9 +289,33 @@ class StateWriter:
         if out.vtu_every and (record.step % out.vtu_every == 0 or record.event):
             self.frames.write(record, chirality)
         if record.step % out.checkpoint_every == 0 or record.event:
-            write_checkpoint(self.cdir.checkpoint,
-                             record_to_arrays(record, self.rows, self.frames.count))
+            arrays = record_to_arrays(record, self.rows, self.frames.count)
+            arrays["case"] = self.case_record
+            write_checkpoint(self.cdir.checkpoint, arrays, keep_previous=True)
+            self.saved = (record.step, report.steps, report.iterations, len(report.events))
             self.session.running()
+
+    def failed(self, exc: OSError):
+        """The error of a write that failed (a full disk, an I/O error): the session is
+        recorded as it was at the last checkpoint, which is where a resume continues (if
+        solve.json can still be written), and the message names the file and that step."""
+        from helixfem.casedir import WriteError
+
+        if isinstance(exc, WriteError):
+            return exc
+        step, steps, iterations, events = self.saved
+        report = self.session.report
+        report.steps, report.iterations = steps, iterations
+        del report.events[events:]
+        try:
+            self.session.write(f"write failed: {exc.strerror or exc}")
+        except OSError:
+            pass  # solve.json keeps its last state: the resume closes that session
+        remove_temporary_files(self.cdir)
+        saved = "no step was saved" if step is None else \
+            f"the last saved step is {step} ('{self.cdir.checkpoint}')"
+        return write_error(exc, f"{saved}: free space or fix the disk, then continue with "
+                           f"`helixfem solve {self.cdir.root} --resume`")
 
     def row(self, record: StepRecord, chirality) -> dict:
         """The history.csv row of ``record`` (``chirality``: the model's, of that state)."""

@@ -1,5 +1,10 @@
 """The stages behind the public API (helixfem.api) and the sweeps: each works on a
-checked case directory (helixfem.casedir.open_case) and writes into it.
+checked case directory (helixfem.casedir.open_case) and writes into it. The callers
+hold the directory's lock (helixfem.lock) while a stage runs.
+
+The kirchhoff and post stages work next to the results a directory holds only when those
+were made from the same physics as case.toml (helixfem.same_case); the post stage first
+checks that the files it reads can be read (helixfem.damaged).
 
 This is the only module that imports every stage; the stages themselves import only
 the lower layers (casemodel → mesh → solver → kirchhoff → postprocess).
@@ -14,7 +19,7 @@ from pathlib import Path
 
 from casemodel.case import Case, CaseError
 from casemodel.layout import CaseDir
-from helixfem.casedir import ensure_dir, open_case
+from helixfem.casedir import ensure_dir, mesh_problem, open_case
 from helixfem.provenance import record_stage
 
 Say = Callable[[str], None]
@@ -31,18 +36,14 @@ def mesh_stage(cdir: CaseDir, case: Case, overwrite: bool = False, say: Say = pr
     """Build the mesh of the case's rod and write mesh/helix.msh and mesh/helix.vtu;
     returns the mesh and its summary (mesh.quality.mesh_summary)."""
     from mesh.helix import build_rod_mesh
-    from mesh.io import mesh_matches, write_mesh
+    from mesh.io import write_mesh
     from mesh.quality import mesh_summary
 
-    if (
-        cdir.mesh.exists()
-        and _results_exist(cdir)
-        and not mesh_matches(cdir.mesh, case.geometry, case.mesh)
-        and not overwrite
-    ):
+    problem = mesh_problem(cdir.mesh, case) if cdir.mesh.exists() else ""
+    if problem and _results_exist(cdir) and not overwrite:
         raise CaseError(
-            f"'{cdir.mesh}' does not match case.toml and results were computed on it: "
-            "pass --overwrite to re-mesh (and then solve with --overwrite)"
+            f"{problem}, and results were computed on it: pass --overwrite to re-mesh (a "
+            "mesh of other keys then needs `helixfem solve CASE --overwrite`)"
         )
     t0 = time.monotonic()
     rod_mesh = build_rod_mesh(case.geometry, case.mesh)
@@ -77,20 +78,38 @@ def format_mesh_summary(summary: dict, where: Path) -> str:
 def solve_stage(cdir: CaseDir, case: Case, resume: bool = False, overwrite: bool = False,
                 say: Say = print, progress: bool = True) -> int:
     """Run the 3D FE solver along the case's protocol (helixfem.solve_stage.solve_case):
-    0 when it completed, 1 when the follower stopped; run.json records it either way."""
-    import json
-
+    0 when it completed, 1 when the follower stopped; run.json records it either way,
+    and when it was interrupted or a write failed, but not when the solve was refused
+    (bad input, a damaged file, other physics): the record then stays that of the
+    run whose states are there."""
     from helixfem.solve_stage import solve_case
 
     try:
         code = solve_case(case, cdir, resume=resume, overwrite=overwrite, say=say,
                           progress=progress)
-    finally:
-        solve_json = cdir.results / "solve.json"
-        if solve_json.exists():
-            info = json.loads(solve_json.read_text(encoding="utf-8"))
-            record_stage(cdir.run_json, case, "solve", info)
+    except CaseError:
+        raise
+    except BaseException:
+        _record_solve(cdir, case, quiet=True)
+        raise
+    _record_solve(cdir, case)
     return code
+
+
+def _record_solve(cdir: CaseDir, case: Case, quiet: bool = False) -> None:
+    """run.json's solve entry from solve.json (written by the solve just now); ``quiet``:
+    a failure to write it (the disk that stopped the solve) is left unsaid, the solve's
+    own error goes on."""
+    import json
+
+    path = cdir.results / "solve.json"
+    try:
+        if path.exists():
+            record_stage(cdir.run_json, case, "solve",
+                         json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, ValueError):
+        if not quiet:
+            raise
 
 
 # ---------------------------------------------------------------------------- kirchhoff
@@ -100,10 +119,12 @@ def kirchhoff_stage(cdir: CaseDir, case: Case, overwrite: bool = False,
                     say: Say = print) -> list[Path]:
     """Biphasic model and Kirchhoff clamped rod along the case's protocol, with plots."""
     t0 = time.monotonic()
+    from helixfem.same_case import check_results_case
     from kirchhoff.biphasic import write_biphasic_results
     from kirchhoff.rod import write_rod_results
     from postprocess.biphasic_plots import plot_biphasic
 
+    check_results_case(cdir, case, stages=("solve",))  # its own are replaced or refused
     if (cdir.results / "rod.csv").exists() and not overwrite:
         raise CaseError(
             f"'{cdir.results / 'rod.csv'}' exists: pass --overwrite to recompute the rod model"
@@ -125,8 +146,12 @@ def kirchhoff_stage(cdir: CaseDir, case: Case, overwrite: bool = False,
 
 def post_stage(cdir: CaseDir, case: Case, say: Say = print) -> list[Path]:
     """Plots, summary.json and report.html from the files the other stages left."""
+    from helixfem.damaged import check_results_readable
+    from helixfem.same_case import check_results_case
     from postprocess.report import postprocess_case
 
+    check_results_case(cdir, case)
+    check_results_readable(cdir)
     ensure_dir(cdir.plots)
     ensure_dir(cdir.results)
     t0 = time.monotonic()
@@ -177,10 +202,13 @@ def compare_stage(case_paths, output, overwrite: bool = False, say: Say = print)
     if taken and not overwrite:
         raise CaseError(f"'{out}' already holds {', '.join(p.name for p in taken)}: "
                         "pass --overwrite to replace them, or another --output")
+    from helixfem.lock import case_lock
+
     ensure_dir(out)
-    atomic_write_text(out / "compare.csv", compare_csv(rows))
-    atomic_write_text(out / "compare.md", compare_markdown(rows))
-    written = [out / "compare.csv", out / "compare.md", plot_compare_loads(entries, out)]
+    with case_lock(out, "compare"):
+        atomic_write_text(out / "compare.csv", compare_csv(rows))
+        atomic_write_text(out / "compare.md", compare_markdown(rows))
+        written = [out / "compare.csv", out / "compare.md", plot_compare_loads(entries, out)]
     for p in written:
         say(f"compare: wrote {p}")
     return written
@@ -206,11 +234,15 @@ z_over_L = 0.82
 def new_default_case_dir(parent: Path) -> Path:
     """A new folder helixfem-YYYYmmdd-HHMMSS[-k] under ``parent`` with the default case."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    root = parent / f"helixfem-{stamp}"
-    k = 1
-    while root.exists():
-        k += 1
-        root = parent / f"helixfem-{stamp}-{k}"
-    ensure_dir(root)
-    (root / "case.toml").write_text(DEFAULT_CASE_TOML, encoding="utf-8")
-    return root
+    ensure_dir(parent)
+    for k in range(1, 1000):
+        root = parent / (f"helixfem-{stamp}" if k == 1 else f"helixfem-{stamp}-{k}")
+        try:
+            root.mkdir()  # not exist_ok: two runs started in the same second get two
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise CaseError(f"cannot create '{root}': {exc.strerror}") from None
+        (root / "case.toml").write_text(DEFAULT_CASE_TOML, encoding="utf-8")
+        return root
+    raise CaseError(f"'{parent}' holds too many helixfem-{stamp}* folders")

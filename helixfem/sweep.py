@@ -13,6 +13,10 @@ When the tasks are back, OUTPUT/sweep.csv holds one row per variant (the varied 
 the summaries of helixfem.sweep_summary), OUTPUT/sweep.md the same as a short table, and
 OUTPUT/plots/ the figures (the phase diagram of vertical trajectories over the biphasic
 boundaries, and the summaries against the first varied key).
+
+The sweep holds the lock of OUTPUT (helixfem.lock) while it runs, so that two sweeps
+never share an output, and each task the lock of its variant's directory, so that no
+other stage writes there meanwhile.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from casemodel.case import CaseError
+from helixfem.lock import case_lock
 from helixfem.sweep_spec import STAGES, TRAJECTORY_KEYS, Sweep, Variant, load_sweep
 from helixfem.sweep_task import marker_status, run_variant, write_case_toml
 
@@ -63,7 +68,9 @@ def plan_sweep(sweep: Sweep, say: Say = print) -> tuple[list[dict], dict[str, di
                 f"{v.hash[:10]}): its old results are removed and it is re-run")
         elif status == "partial":
             say(f"sweep: variant {v.name}: incomplete, continuing with {', '.join(todo)}")
-        write_case_toml(cdir, v.case, _header(sweep, v))
+        cdir.mkdir(parents=True, exist_ok=True)
+        with case_lock(cdir, "sweep"):  # not while another process works there
+            write_case_toml(cdir, v.case, _header(sweep, v))
         extra = {k: val for k, val in ((marker or {}).get("summary") or {}).items()
                  if k.startswith("mesh_")} if status == "partial" else {}
         tasks.append({
@@ -298,6 +305,12 @@ def run_sweep(sweep_file, scheduler: str | None = None, workers: int = 2,
     except OSError as exc:
         raise CaseError(f"{sweep.file}: output '{sweep.output}': cannot be created: "
                         f"{exc.strerror}") from None
+    with case_lock(sweep.output, "sweep"):
+        return _run_locked(sweep, scheduler, workers, say, t0)
+
+
+def _run_locked(sweep: Sweep, scheduler: str | None, workers: int, say: Say,
+                t0: float) -> int:
     say(f"sweep: {sweep.file}: {len(sweep.variants)} variants ({sweep.mode} of "
         f"{', '.join(sweep.keys)}), stages {', '.join(sweep.stages)}, in {sweep.output}")
     tasks, finished = plan_sweep(sweep, say)

@@ -21,6 +21,7 @@ import traceback
 from pathlib import Path
 
 from casemodel.case_toml import case_toml_text
+from helixfem.lock import case_lock
 
 __all__ = [
     "MARKER",
@@ -174,17 +175,20 @@ def run_variant(task: dict) -> dict:
     say(f"--- {_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}: "
         f"variant {name}, stages {', '.join(task['stages'])}{' (fresh)' if fresh else ''}")
     try:
-        if fresh:
-            _clear_old_results(case_dir, say)
-        # The stages' progress lines and warnings go to the variant's log too, not to the
-        # worker's terminal where the variants running side by side would interleave.
-        with open(log_path, "a", encoding="utf-8", buffering=1) as log, \
-                contextlib.redirect_stderr(log), contextlib.redirect_stdout(log):
-            _run_stages(task, case_dir, fresh, done, seconds, extra, say, marker)
-        summary = {**extra, **summarise_case(load_case(case_dir), case_dir / "results",
-                                             task.get("trajectory"))}
-        result["summary"] = summary
-        _write_marker(case_dir, marker(summary))
+        # the variant's directory is this task's alone while it runs (helixfem.lock)
+        with case_lock(case_dir, "sweep variant"):
+            if fresh:
+                _clear_old_results(case_dir, say)
+            # The stages' progress lines and warnings go to the variant's log too, not to
+            # the worker's terminal where the variants running side by side would
+            # interleave.
+            with open(log_path, "a", encoding="utf-8", buffering=1) as log, \
+                    contextlib.redirect_stderr(log), contextlib.redirect_stdout(log):
+                _run_stages(task, case_dir, fresh, done, seconds, extra, say, marker)
+            summary = {**extra, **summarise_case(load_case(case_dir), case_dir / "results",
+                                                 task.get("trajectory"))}
+            result["summary"] = summary
+            _write_marker(case_dir, marker(summary))
         say(f"variant {name}: done in {time.monotonic() - t_start:.1f} s")
     except Exception as exc:  # one variant's failure is reported, never fatal to the sweep
         msg = str(exc).strip().splitlines()

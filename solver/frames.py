@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.output import write_pvd
+from solver.output import atomic_write_bytes, vtu_bytes, write_pvd
 
 
 class FrameWriter:
@@ -63,9 +63,7 @@ class FrameWriter:
             grid.field_data[name] = np.array([value], dtype=float)
         name = f"{self.stem}_{record.step:05d}.vtu"
         path = self.results / name
-        tmp = path.with_name("." + name + ".tmp.vtu")
-        grid.save(tmp, binary=True)
-        tmp.replace(path)
+        atomic_write_bytes(path, vtu_bytes(grid))  # no VTK file writer: see vtu_bytes
         self.frames.append((float(record.step), name))
         write_pvd(self.results / f"{self.stem}.pvd", self.frames)
         return path

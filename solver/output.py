@@ -4,10 +4,16 @@
   row. Floats are written with 17 significant digits, so a resumed run's history can be
   compared with an uninterrupted one to round-off.
 - checkpoint.npz: the state needed to continue, replaced atomically (write a temporary
-  file in the same folder, fsync, rename, fsync the folder). Plain arrays only
-  (``allow_pickle=False`` on load): a checkpoint is data, never code.
+  file in the same folder, fsync, rename, fsync the folder); the one it replaces is kept
+  as checkpoint.previous.npz, for a resume when the newest cannot be read. Plain arrays
+  only (``allow_pickle=False`` on load): a checkpoint is data, never code.
 - solution.pvd: the ParaView collection of the VTU frames, rewritten atomically after
-  each frame, so it only ever names frames that exist.
+  each frame, so it only ever names frames that exist; the frames are written whole
+  too (:func:`vtu_bytes`, then an atomic write).
+
+A write that fails (a full disk, an I/O error) raises OSError whose ``filename`` is the
+file being written, and leaves no temporary file and no part of a history row behind:
+every file is as it was before that write.
 """
 
 from __future__ import annotations
@@ -73,15 +79,30 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
+def _named(exc: OSError, path: Path) -> OSError:
+    # a failed write() or fsync() names no file: the error is about ``path``
+    exc.filename = str(path)
+    return exc
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Replace ``path`` by ``data`` so that readers see the old or the new file, never a mix."""
+    """Replace ``path`` by ``data`` so that readers see the old or the new file, never a
+    mix. On failure (OSError naming ``path``) the old file is untouched and the
+    temporary one removed."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise _named(exc, path) from None
+    except BaseException:  # an interrupt between write and rename: no temporary left
+        tmp.unlink(missing_ok=True)
+        raise
     _fsync_dir(path.parent)
 
 
@@ -138,11 +159,30 @@ class HistoryFile:
         atomic_write_text(self.path, out.getvalue())
 
     def append(self, row: dict) -> None:
-        line = ",".join(format_value(row.get(c)) for c in self.columns) + "\n"
-        with open(self.path, "a", encoding="utf-8") as fh:
-            fh.write(line)
-            fh.flush()
-            os.fsync(fh.fileno())
+        """Append ``row`` and fsync; a failed write (OSError naming the file) cuts the file
+        back to its rows before, so that no part of the row stays."""
+        data = (",".join(format_value(row.get(c)) for c in self.columns) + "\n").encode()
+        # unbuffered: a buffer would retry the failed bytes when the file is closed
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        try:
+            size = os.fstat(fd).st_size
+            try:
+                view = memoryview(data)
+                while view:
+                    view = view[os.write(fd, view):]
+                os.fsync(fd)
+            except OSError as exc:
+                os.ftruncate(fd, size)  # frees what the torn row took
+                raise _named(exc, self.path) from None
+        finally:
+            os.close(fd)
+
+
+def history_header_known(header: tuple, columns=HISTORY_COLUMNS) -> bool:
+    """``header`` is a history's: the columns, or those of an older version (some left
+    out, in the same order), which :class:`HistoryFile` upgrades when it appends."""
+    header, columns = tuple(header), tuple(columns)
+    return header == columns or _older_header(header, columns)
 
 
 def _older_header(header: tuple, columns: tuple) -> bool:
@@ -174,11 +214,44 @@ def truncate_history(path: str | Path, n_rows: int) -> None:
 # ---------------------------------------------------------------------------- checkpoint
 
 
-def write_checkpoint(path: str | Path, arrays: dict) -> None:
-    """Atomically replace the checkpoint with ``arrays`` (names → numbers or arrays)."""
+def previous_checkpoint(path: str | Path) -> Path:
+    """Where :func:`write_checkpoint` keeps the checkpoint it replaced:
+    checkpoint.previous.npz next to checkpoint.npz."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.previous{path.suffix}")
+
+
+def write_checkpoint(path: str | Path, arrays: dict, keep_previous: bool = False) -> None:
+    """Atomically replace the checkpoint with ``arrays`` (names → numbers or arrays).
+
+    With ``keep_previous`` the file it replaces becomes :func:`previous_checkpoint`
+    (by a hard link, so no data is copied): at every moment checkpoint.npz is the old
+    or the new state, and the previous one is the state before it.
+    """
+    path = Path(path)
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    if keep_previous and path.exists():
+        _keep(path, previous_checkpoint(path))
     atomic_write_bytes(path, buf.getvalue())
+
+
+def _keep(path: Path, previous: Path) -> None:
+    tmp = previous.with_name(f".{previous.name}.tmp{os.getpid()}")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(path, tmp)
+    except OSError:  # a file system without hard links: a copy
+        try:
+            atomic_write_bytes(previous, path.read_bytes())
+        except OSError as exc:
+            raise _named(exc, previous) from None
+        return
+    try:
+        os.replace(tmp, previous)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise _named(exc, previous) from None
 
 
 def read_checkpoint(path: str | Path) -> dict:
@@ -208,6 +281,23 @@ def write_pvd(path: str | Path, frames: list[tuple[float, str]]) -> None:
         "</VTKFile>\n"
     )
     atomic_write_text(path, text)
+
+
+def vtu_bytes(grid) -> bytes:
+    """The VTU file of a VTK (pyvista) unstructured grid as pyvista's ``save`` writes it
+    (inline binary, zlib-compressed), made in memory: VTK's own file writer crashes the
+    process on a full disk (a segfault in its compressed writer), while a failing
+    :func:`atomic_write_bytes` of these bytes raises OSError and leaves nothing."""
+    import vtk
+
+    writer = vtk.vtkXMLUnstructuredGridWriter()
+    writer.SetInputData(grid)
+    writer.SetDataModeToBinary()
+    writer.SetCompressorTypeToZLib()
+    writer.SetWriteToOutputString(True)
+    if not writer.Write():
+        raise RuntimeError("VTK could not write the VTU frame in memory")
+    return writer.GetOutputString().encode("utf-8")
 
 
 def read_pvd(path: str | Path) -> list[tuple[float, str]]:
