@@ -75,8 +75,19 @@ def mesh_problem(mesh_dir: Path, case: Case) -> str:
                 "was built from, cannot be read)")
     if built_for != (dataclasses.asdict(case.geometry), dataclasses.asdict(case.mesh)):
         return f"'{mesh_dir}' was not built from this case.toml ([geometry] or [mesh] differ)"
-    return (f"'{mesh_dir}' is damaged (its mesh files differ from the checksums that "
-            f"'{mesh_dir / JSON_NAME}' recorded when they were written)")
+    changed = [str(mesh_dir / name) for name, digest in dict(record.get("sha256", {})).items()
+               if _sha256(mesh_dir / name) != digest]
+    return (f"'{', '.join(changed) or mesh_dir}' is damaged (it differs from the checksum "
+            f"that '{mesh_dir / JSON_NAME}' recorded when it was written)")
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return ""  # a file that cannot be read differs from any checksum
 
 
 def ensure_dir(path: Path) -> Path:

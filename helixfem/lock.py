@@ -91,12 +91,20 @@ def _write_holder(fd: int, holder: dict) -> None:
         pass
 
 
+def _command_line() -> str:
+    if not sys.argv or not sys.argv[0]:
+        return ""
+    program = Path(sys.argv[0])
+    # `python -m helixfem` runs helixfem/__main__.py: name the package
+    name = program.parent.name if program.name == "__main__.py" else program.name
+    return shlex.join([name, *sys.argv[1:]])
+
+
 def _this_holder(stage: str) -> dict:
     now = _dt.datetime.now().astimezone()
     return {"pid": os.getpid(), "host": socket.gethostname(),
             "started": now.isoformat(sep=" ", timespec="seconds"), "stage": stage,
-            "command": shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv
-            else ""}
+            "command": _command_line()}
 
 
 def _acquire(directory: Path, stage: str) -> int:

@@ -106,9 +106,10 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
     saved = (f"the last saved step is {int(start.ck['step'])} ('{cdir.checkpoint}')"
              if start is not None else "no step was saved")
     try:
-        record_stage(cdir.run_json, case, "solve", {"completed": False, "stopped": "running"},
-                     finished=False)
         rod_mesh = load_or_build_mesh(case, cdir.mesh, say)
+        if start is None:  # the case of the states to come, for a solve killed early
+            record_stage(cdir.run_json, case, "solve",
+                         {"completed": False, "stopped": "running"}, finished=False)
     except OSError as exc:
         raise write_error(exc, f"{saved}: free space or fix the disk, then run again") \
             from None

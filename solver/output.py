@@ -85,10 +85,11 @@ def _named(exc: OSError, path: Path) -> OSError:
     return exc
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+def atomic_write_bytes(path: str | Path, data: bytes, before_replace=None) -> None:
     """Replace ``path`` by ``data`` so that readers see the old or the new file, never a
     mix. On failure (OSError naming ``path``) the old file is untouched and the
-    temporary one removed."""
+    temporary one removed. ``before_replace()``, if given, runs once the new data are
+    on disk, just before they replace the old."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
@@ -96,6 +97,8 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        if before_replace is not None:
+            before_replace()
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
@@ -225,15 +228,18 @@ def write_checkpoint(path: str | Path, arrays: dict, keep_previous: bool = False
     """Atomically replace the checkpoint with ``arrays`` (names → numbers or arrays).
 
     With ``keep_previous`` the file it replaces becomes :func:`previous_checkpoint`
-    (by a hard link, so no data is copied): at every moment checkpoint.npz is the old
-    or the new state, and the previous one is the state before it.
+    (by a hard link, so no data is copied) once the new one is on disk: at every
+    moment checkpoint.npz is the old or the new state, and the previous one the state
+    before it; a write that fails leaves both as they were.
     """
     path = Path(path)
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    keep = None
     if keep_previous and path.exists():
-        _keep(path, previous_checkpoint(path))
-    atomic_write_bytes(path, buf.getvalue())
+        def keep():
+            _keep(path, previous_checkpoint(path))
+    atomic_write_bytes(path, buf.getvalue(), before_replace=keep)
 
 
 def _keep(path: Path, previous: Path) -> None:
