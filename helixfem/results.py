@@ -85,26 +85,25 @@ def open_results(directory: str | Path) -> Result:
     Raises
     ------
     CaseError
-        ``directory`` does not exist or holds no valid case.toml.
+        ``directory`` does not exist or holds no valid case.toml, or one of its result
+        files cannot be read (the message names it).
     """
-    from postprocess.tables import read_table
-
     cdir = CaseDir(Path(directory))
     if not cdir.root.is_dir():
         raise CaseError(f"case directory '{cdir.root}' does not exist")
     case = load_case(cdir.root)
     res = cdir.results
-    history = read_table(cdir.history) if cdir.history.exists() else None
+    history = _read(cdir.history, _table)
     pvd = res / "solution.pvd"
     return Result(
         directory=cdir.root,
         case=case,
         history=history,
         events=event_rows(history),
-        summary=_read_json(res / "summary.json"),
-        rod=read_table(res / "rod.csv") if (res / "rod.csv").exists() else None,
-        biphasic=read_table(res / "biphasic.csv") if (res / "biphasic.csv").exists() else None,
-        solve=_read_json(res / "solve.json"),
+        summary=_read(res / "summary.json", _json),
+        rod=_read(res / "rod.csv", _table),
+        biphasic=_read(res / "biphasic.csv", _table),
+        solve=_read(res / "solve.json", _json),
         solution_pvd=pvd if pvd.exists() else None,
     )
 
@@ -122,7 +121,25 @@ def _plain(value):
     return value.item() if isinstance(value, np.generic) else value
 
 
-def _read_json(path: Path) -> dict | None:
+def _table(path: Path) -> dict[str, np.ndarray]:
+    from postprocess.tables import read_table
+
+    return read_table(path)
+
+
+def _json(path: Path) -> dict:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def _read(path: Path, reader):
+    """``reader(path)``, None when there is no such file; CaseError naming a file that
+    cannot be read."""
     if not path.exists():
         return None
-    return json.loads(path.read_text(encoding="utf-8"))
+    from helixfem.damaged import unreadable
+
+    try:
+        return reader(path)
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise CaseError(f"'{path}' cannot be read ({unreadable(exc)}): restore it, or run "
+                        "the stage that writes it again") from None
