@@ -93,13 +93,14 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
     bar = PathProgress(case, waypoints, resumed.start, enabled=progress, stream=progress_stream)
     descent = DescentFile(cdir.results / "descent.npz", on_iterate=bar.snap,
                           on_write=session.running)
+    seed = snap_seed(case, rod_mesh, bar)
     try:
         result = follow_path(model, waypoints, controls_from_case(case), on_step=writer,
                              start=resumed.start,
                              linear_solver=DirectSolver(case.solver.linear_solver,
                                                         profile=profile),
                              stability=case.solver.stability, progress=bar.step,
-                             keep_states=False, descent_store=descent)
+                             keep_states=False, descent_store=descent, snap_seed=seed)
     except KeyboardInterrupt:
         bar.close()
         session.write("interrupted")
@@ -119,6 +120,24 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
 
 
 # ---------------------------------------------------------------------------- the steps
+
+
+def snap_seed(case: Case, rod_mesh, bar: PathProgress | None = None):
+    """The follower's ``snap_seed`` for [solver] snap_seed: 'rod', the case's Kirchhoff
+    rod followed along the same protocol as far as a snap asks (kirchhoff.seed; the bar
+    shows 'seed: Kirchhoff rod' meanwhile); 'none', None."""
+    if case.solver.snap_seed != "rod":
+        return None
+    from kirchhoff.seed import rod_seeds
+
+    seed, _ = rod_seeds(case, rod_mesh)
+
+    def shown(stage: int, n: float, z: float, perversions: int):
+        if bar is not None:
+            bar.snap(0, float("nan"), "seed: Kirchhoff rod")
+        return seed(stage, n, z, perversions)
+
+    return shown
 
 
 def load_or_build_mesh(case: Case, mesh_dir: Path, say: Say):

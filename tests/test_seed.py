@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from test_path import TRUSS_CONTROLS, Truss, _run, truss_exact
 
-from helixfem.case import case_from_dict
+from casemodel.case import case_from_dict
 from kirchhoff.rod import KirchhoffRod, _rotation_z
 from kirchhoff.seed import RodSeeds, solid_positions
 from mesh.helix import build_rod_mesh
