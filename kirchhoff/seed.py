@@ -19,9 +19,9 @@ known at the rod's edge midpoints, s_j = j·h; between them the centerline is in
 linearly and the frame by the rotation between its neighbours (scipy's Slerp).
 
 :class:`RodSeeds` follows the rod along the FE's protocol, lazily and only as far as the
-FE has asked, and hands the FE the rod's states of another perversion count than the FE's
-at the FE's own (n, z): the rod's state nearest along the path, continued by the rod's
-own path follower to the FE's critical point.
+FE has asked, and hands the FE the rod's state beyond the rod's own event from the FE's
+perversion count, the nearest along the path, continued by the rod's own path follower to
+the FE's critical point.
 """
 
 from __future__ import annotations
@@ -130,8 +130,8 @@ class RodSeeds:
     turns: how far along n beyond the FE's critical point the rod is followed to find
     its own event (the rod and the FE meet the injection of the paper's rod 0.04 turn
     apart). ``__call__(stage, n, z, perversions)`` returns the solid's node positions
-    (M, 3) of the rod's state at (n, z) with another perversion count than
-    ``perversions``, or None when the rod has none within the window.
+    (M, 3) of the rod's state at (n, z) beyond the rod's event from ``perversions`` to
+    another count (:meth:`state`), or None when the rod has none within the window.
     """
 
     def __init__(self, rod: KirchhoffRod, waypoints: Sequence[tuple[float, float]],
@@ -190,16 +190,24 @@ class RodSeeds:
                                self.poisson_ratio)
 
     def state(self, stage: int, n: float, z: float, perversions: int) -> np.ndarray | None:
-        """The rod's dofs at (n, z) of segment ``stage`` on a branch with another
-        perversion count than ``perversions`` (see the class docstring), or None."""
+        """The rod's dofs at (n, z) of segment ``stage`` beyond the rod's own event from
+        ``perversions`` to another count, or None when the rod has no such event on this
+        segment within ``window`` turns of n.
+
+        Only an event *from* the FE's count: the seed is the state the same event leads
+        to on the rod. A rod state of another count reached the other way (past the
+        rod's absorption, say, when the FE folds on its (−) branch) is another branch
+        altogether, which the FE's descent is not to be sent to."""
         step = math.copysign(self.window, self.waypoints[stage + 1][0]
                              - self.waypoints[stage][0])
         self._follow_to(stage, n + step)
-        other = [i for i, (r, k) in enumerate(zip(self.records, self.counts, strict=True))
-                 if r.stage == stage and k != perversions and abs(r.n - n) <= self.window]
-        if not other:
+        events = [i for i in range(1, len(self.records))
+                  if self.records[i].stage == stage and self.counts[i - 1] == perversions
+                  and self.counts[i] != perversions
+                  and abs(self.records[i].n - n) <= self.window]
+        if not events:
             return None
-        nearest = self.records[min(other, key=lambda i: abs(self.records[i].n - n))]
+        nearest = self.records[min(events, key=lambda i: abs(self.records[i].n - n))]
         return self._continued(nearest, stage, n, z, perversions)
 
     def _continued(self, record: StepRecord, stage: int, n: float, z: float,

@@ -146,8 +146,7 @@ def test_the_rod_seeds_hand_over_the_rods_state_of_another_count():
     assert x is not None and len(rod.chirality(x).perversions) == 1
     # at (n, z): its clamped dofs are the clamps' there, to round-off
     assert np.abs(x[rod.clamped] - rod.clamp_values(n, injection.z)).max() < 1e-9
-    # nothing of another count than 1 lies within the window after the injection's
-    # rows... except the (+) states before it: asked for another count than 1 the seeds
-    # give the natural-handed rod, with no perversion
-    x_plus = seeds.state(injection.stage, n, injection.z, 1)
-    assert x_plus is not None and len(rod.chirality(x_plus).perversions) == 0
+    # asked from a state of 1 perversion the seeds offer nothing there: the rod's event
+    # nearby goes from 0 to 1, and its (+) states of count 0 are another branch (an FE
+    # fold on the mixed branch is not to be sent back to the natural helix)
+    assert seeds.state(injection.stage, n, injection.z, 1) is None

@@ -119,6 +119,25 @@ def test_ci_injection_snap_matches_the_rod_model(ci_run):
     assert fe["n"] < biphasic - 0.5
 
 
+def test_ci_injection_descends_from_the_kirchhoff_rods_seed(ci_run):
+    """The injection's descent starts from the Kirchhoff rod's state beyond its own
+    injection carried onto the mesh ([solver] snap_seed = 'rod', kirchhoff.seed), and
+    that start is kept: the descent from it ends stable with one perversion and below
+    the critical state's energy (solver.stability.descend_from_seed; the physics of the
+    state reached is the test above). It takes far fewer iterations than the descent
+    from the critical state: 68 against 162 on this rod (benchmarks/snap_descent.py
+    seed); the bound 120 fails without the seed."""
+    import json
+
+    run, _, _ = ci_run
+    solve = json.loads((run / "results" / "solve.json").read_text(encoding="utf-8"))
+    (injection,) = [e for e in solve["events"] if e["event"] == "injection"]
+    assert injection["seed"] == "kept"
+    assert injection["perversions_before"] == 0 and injection["perversions_after"] == 1
+    assert injection["energy_released"] > 0
+    assert injection["descent_iterations"] < 120
+
+
 def test_ci_absorption_matches_the_rod_model(ci_run):
     """The absorption at the bottom clamp: continuous or a small snap on both models
     (M jumps < 5 % of the injection's jump), at windings 0.022 turn apart (asserted
