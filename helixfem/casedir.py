@@ -45,14 +45,54 @@ def write_error(exc: OSError, what_is_saved: str) -> WriteError:
 
 def remove_temporary_files(cdir: CaseDir) -> list[Path]:
     """Remove the temporary files of interrupted atomic writes (``.NAME.tmpPID``,
-    solver.output) in the case directory and its results/ and mesh/: with the case's
-    lock held, no write of another process is under way. Returns what was removed."""
+    solver.output; ``.mesh.tmpPID/``, :func:`write_mesh_files`) in the case directory
+    and its results/ and mesh/: with the case's lock held, no write of another process
+    is under way. Returns what was removed."""
     removed = []
     for folder in (cdir.root, cdir.results, cdir.mesh):
         for p in folder.glob(".*.tmp*") if folder.is_dir() else ():
-            p.unlink(missing_ok=True)
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                p.unlink(missing_ok=True)
             removed.append(p)
     return removed
+
+
+def write_mesh_files(rod_mesh, mesh_dir: Path, case: Case) -> None:
+    """mesh.io.write_mesh into ``mesh_dir`` through a temporary folder beside it, each
+    file then moved in (helix.json, the checksums, last): a write that fails leaves the
+    mesh that was there, and no temporary folder. gmsh does not report a full disk (it
+    leaves the .msh cut short), so the .msh must end with a section's end."""
+    from mesh.io import write_mesh
+
+    tmp = mesh_dir.parent / f".{mesh_dir.name}.tmp{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        written = write_mesh(rod_mesh, tmp, case.geometry, case.mesh)
+        _check_msh_whole(written["msh"], mesh_dir)
+        ensure_dir(mesh_dir)
+        for key in ("msh", "vtu", "json"):
+            os.replace(written[key], mesh_dir / written[key].name)
+    except OSError as exc:
+        if exc.filename is None or str(tmp) in str(exc.filename):
+            exc.filename = str(mesh_dir)
+        raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _check_msh_whole(msh: Path, mesh_dir: Path) -> None:
+    import errno
+
+    with open(msh, "rb") as fh:
+        fh.seek(max(msh.stat().st_size - 64, 0))
+        tail = fh.read().rstrip().rsplit(b"\n", 1)[-1]
+    if not tail.startswith(b"$End"):
+        full = os.statvfs(msh.parent).f_bavail == 0
+        raise OSError(errno.ENOSPC if full else errno.EIO,
+                      os.strerror(errno.ENOSPC) if full else "the mesh file was cut short",
+                      str(mesh_dir / msh.name))
 
 
 def mesh_problem(mesh_dir: Path, case: Case) -> str:

@@ -34,6 +34,7 @@ from helixfem.casedir import (
     prepare_results,
     remove_temporary_files,
     write_error,
+    write_mesh_files,
 )
 from helixfem.descent_file import DescentFile
 from helixfem.progress import ProgressBar
@@ -186,7 +187,7 @@ def load_or_build_mesh(case: Case, mesh_dir: Path, say: Say):
     """The case's mesh from ``mesh_dir`` (a case's mesh/; built and written there when
     absent)."""
     from mesh.helix import build_rod_mesh
-    from mesh.io import read_rod_mesh, write_mesh
+    from mesh.io import read_rod_mesh
 
     if (mesh_dir / "helix.vtu").exists() or (mesh_dir / "helix.msh").exists():
         problem = mesh_problem(mesh_dir, case)
@@ -196,8 +197,7 @@ def load_or_build_mesh(case: Case, mesh_dir: Path, say: Say):
         return read_rod_mesh(mesh_dir)
     say(f"solve: no mesh in {mesh_dir}, meshing")
     rod_mesh = build_rod_mesh(case.geometry, case.mesh)
-    mesh_dir.mkdir(parents=True, exist_ok=True)
-    write_mesh(rod_mesh, mesh_dir, case.geometry, case.mesh)
+    write_mesh_files(rod_mesh, mesh_dir, case)
     return rod_mesh
 
 

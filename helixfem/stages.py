@@ -19,7 +19,13 @@ from pathlib import Path
 
 from casemodel.case import Case, CaseError
 from casemodel.layout import CaseDir
-from helixfem.casedir import ensure_dir, mesh_problem, open_case
+from helixfem.casedir import (
+    ensure_dir,
+    mesh_problem,
+    open_case,
+    remove_temporary_files,
+    write_mesh_files,
+)
 from helixfem.provenance import record_stage
 
 Say = Callable[[str], None]
@@ -36,7 +42,6 @@ def mesh_stage(cdir: CaseDir, case: Case, overwrite: bool = False, say: Say = pr
     """Build the mesh of the case's rod and write mesh/helix.msh and mesh/helix.vtu;
     returns the mesh and its summary (mesh.quality.mesh_summary)."""
     from mesh.helix import build_rod_mesh
-    from mesh.io import write_mesh
     from mesh.quality import mesh_summary
 
     problem = mesh_problem(cdir.mesh, case) if cdir.mesh.exists() else ""
@@ -47,8 +52,8 @@ def mesh_stage(cdir: CaseDir, case: Case, overwrite: bool = False, say: Say = pr
         )
     t0 = time.monotonic()
     rod_mesh = build_rod_mesh(case.geometry, case.mesh)
-    ensure_dir(cdir.mesh)
-    write_mesh(rod_mesh, cdir.mesh, case.geometry, case.mesh)
+    remove_temporary_files(cdir)  # a killed write's; the caller holds the case's lock
+    write_mesh_files(rod_mesh, cdir.mesh, case)
     summary = mesh_summary(rod_mesh, case.geometry)
     say(format_mesh_summary(summary, cdir.mesh))
     record_stage(cdir.run_json, case, "mesh", dict(summary, wall_time=time.monotonic() - t0))

@@ -107,12 +107,15 @@ def assert_same_history(case: Path, ref: dict):
 
 def copy_of(reference, tmp_path: Path, rewind: bool = False) -> Path:
     """A copy of the reference run; ``rewind``: its checkpoint replaced by the one before
-    (the run as killed after its last history row and frame, before their checkpoint)."""
+    (the run as killed after its last history row and frame, before their checkpoint),
+    so that a resume has a step to make. (A version that keeps no previous checkpoint
+    resumes the finished run: the faults are the same, the resume makes no step;
+    test_a_cut_checkpoint_falls_back_to_the_previous needs the previous one.)"""
     case = tmp_path / "case"
     shutil.copytree(reference.case, case)
-    if rewind:
-        res = case / "results"
-        shutil.copy(res / "checkpoint.previous.npz", res / "checkpoint.npz")
+    previous = case / "results" / "checkpoint.previous.npz"
+    if rewind and previous.exists():
+        shutil.copy(previous, case / "results" / "checkpoint.npz")
     return case
 
 
