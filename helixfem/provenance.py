@@ -81,10 +81,13 @@ def record_stage(run_json: Path, case: Case, stage: str, info: dict,
     from solver.output import atomic_write_text
 
     data = read_run_json(run_json)
+    stages = data.setdefault("stages", {})
+    for other in stages.values():  # entries of an older version: their case was the last
+        if isinstance(other, dict) and "case" not in other and "case" in data:
+            other["case"], other["case_hash"] = data["case"], data.get("case_hash")
     data["case_hash"] = case_hash(case)
     data["case"] = case_to_dict(case)
     data["versions"] = versions()
-    stages = data.setdefault("stages", {})
     entry = dict(info)
     now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     if finished:
