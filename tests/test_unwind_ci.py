@@ -203,10 +203,13 @@ def test_the_api_result_holds_what_the_run_wrote(ci_result, ci_run):
         for name, column in h.items():
             np.testing.assert_array_equal(result.history[name], column, err_msg=name)
         assert result.summary == summary
+        # the event rows as written (summary.json counts the settled events of those)
+        rows = np.flatnonzero(np.asarray(h["event"], dtype=str) != "")
+        assert [e["step"] for e in result.events] == list(h["step"][rows])
+        assert [e["event"] for e in result.events] == list(h["event"][rows])
         fe = summary["models"]["fe"]
-        assert [e["event"] for e in result.events] == ["injection", "absorption"]
-        assert [e["n"] for e in result.events] == [fe["injection"]["n"],
-                                                   fe["absorption"]["n"]]
+        for kind in ("injection", "absorption"):
+            assert fe[kind]["n"] in [e["n"] for e in result.events if e["event"] == kind]
         for model in ("rod", "biphasic"):
             table = read_table(case_dir / "results" / f"{model}.csv")
             np.testing.assert_array_equal(getattr(result, model)["torque"], table["torque"])
