@@ -1,8 +1,10 @@
-"""The README documents what exists: CI's command, every case key, every subcommand."""
+"""The README is the front page: CI's test command as it runs, short, its links alive.
+
+What the README used to carry in full — every case key, every subcommand — is checked
+where it now lives, in the documentation (tests/test_docs.py)."""
 
 from pathlib import Path
 
-from helixfem.case import schema_rows
 from helixfem.cli import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -16,13 +18,18 @@ def test_ci_runs_the_readme_test_command():
     assert command[0].strip() in README
 
 
-def test_every_case_key_is_documented():
-    for table, key, *_ in schema_rows():
-        assert f"**[{table}]**" in README
-        assert f"| `{key}` |" in README, key
+def test_readme_is_a_front_page():
+    """At most ~200 lines (the reference lives in docs/), with its two pictures and
+    a link to each documentation page."""
+    assert len(README.splitlines()) <= 200
+    for picture in ("docs/_static/ci-loads.png", "docs/_static/ci-rod.png"):
+        assert f"({picture})" in README
+    for page in sorted((ROOT / "docs").glob("*.md")):
+        if page.stem not in ("index", "changelog"):
+            assert f"(docs/{page.name}" in README, page.name
 
 
-def test_every_subcommand_is_documented():
+def test_every_subcommand_is_named():
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     for name in sub.choices:
         assert f"`helixfem {name}" in README, name

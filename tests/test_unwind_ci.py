@@ -1,17 +1,18 @@
 """The whole paper's protocol on the 3D FE rod of cases/ci, end to end.
 
-``helixfem run`` on a copy of cases/ci (3 coils of the paper's section and pitch,
-hex27, 180 elements, 5 475 dofs): mesh, stretch to z/L = 0.82, unwinding from n0 = 3
-to −3 with the stability-aware path follower, the Kirchhoff models, post-processing.
+``helixfem.run`` on cases/ci, through the gallery's example of it (3 coils of the
+paper's section and pitch, hex27, 180 elements, 5 475 dofs): mesh, stretch to
+z/L = 0.82, unwinding from n0 = 3 to −3 with the stability-aware path follower, the
+Kirchhoff models, post-processing.
 The run is checked against what issue 5 asks of the fig3 run, on this coarse rod:
 (+) → (+/−) → (−) with exactly one injection and one absorption, the perversion
 travelling monotonically from the turned clamp to the other, the plateau torque against
 the biphasic model, the snaps against the finite Kirchhoff rod of the same case, energy
 balance between snaps, every reported state stable.
 
-This is the suite's one long test (~1 500 Newton iterations on 5 475 dofs; see README,
-Verification): the snaps and the soft stretch past the absorption are what a shorter
-protocol would not have.
+This is the suite's one long test (~1 500 Newton iterations on 5 475 dofs; see
+docs/verification.md): the snaps and the soft stretch past the absorption are what a
+shorter protocol would not have.
 
 Measured (2026-12-13, `helixfem run` on a copy of cases/ci: 187 states, 1 491 Newton
 iterations, the solve 144 s and the whole test 163 s alone on 2 cores; before the snap's
@@ -35,30 +36,34 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_examples import run_example
 
 from postprocess.summary import unwinding_rows
 from postprocess.tables import read_table
 
-CASE = Path(__file__).resolve().parents[1] / "cases" / "ci"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 @pytest.fixture(scope="module")
 def ci_run(tmp_path_factory):
-    """The finished run's directory, summary.json and history. HELIXFEM_CI_RUN names the
-    directory of an earlier `helixfem run` of cases/ci to check instead of running it
-    again (when working on these checks)."""
+    """The finished run's directory, summary.json and history. The run is the gallery's
+    ci example (examples/plot_4_ci_unwinding.py: `helixfem.run` on cases/ci, with a few
+    checks of its own) into a fresh HELIXFEM_EXAMPLES_DIR/ci — where .ci/run leaves it
+    for the documentation's gallery, which reads it back — or into a temporary folder.
+    HELIXFEM_CI_RUN names the directory of an earlier run of cases/ci to check instead
+    of running it again (when working on these checks)."""
     import json
 
     reuse = os.environ.get("HELIXFEM_CI_RUN")
     if reuse:
-        case_dir = Path(reuse)
+        case_dir = Path(reuse).resolve()
     else:
-        case_dir = tmp_path_factory.mktemp("ci") / "ci"
-        case_dir.mkdir()
-        shutil.copy(CASE / "case.toml", case_dir / "case.toml")
-        proc = subprocess.run([sys.executable, "-m", "helixfem", "run", str(case_dir)],
-                              capture_output=True, text=True, timeout=3600)
-        assert proc.returncode == 0, proc.stderr[-4000:]
+        examples_dir = Path(os.environ.get("HELIXFEM_EXAMPLES_DIR")
+                            or tmp_path_factory.mktemp("examples"))
+        case_dir = examples_dir / "ci"
+        shutil.rmtree(case_dir, ignore_errors=True)  # the example reads a finished run back
+        proc = run_example(EXAMPLES / "plot_4_ci_unwinding.py", examples_dir, timeout=3600)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     summary = json.loads((case_dir / "results" / "summary.json").read_text())
     history = read_table(case_dir / "results" / "history.csv")
     return case_dir, summary, history
@@ -186,3 +191,16 @@ def test_compare_of_the_ci_run_reads_what_its_summary_says(ci_run, tmp_path):
     # the plateau against the biphasic model on the FE's own stretch of n: within the 5 %
     # of the issue's check, as the plateau mean is
     assert abs(float(row["plateau_fe_vs_biphasic_same_n"])) < 0.05
+
+
+def test_the_solution_pvd_example_reads_the_run(ci_run, tmp_path):
+    """The gallery's example that opens results/solution.pvd with pyvista, on this run:
+    its checks (the frame's field data against the history row, the handedness along
+    the rod against α) pass."""
+    case_dir, _, _ = ci_run
+    examples_dir = case_dir.parent
+    if case_dir.name != "ci":  # a run named otherwise (HELIXFEM_CI_RUN): link it as ci
+        examples_dir = tmp_path
+        (tmp_path / "ci").symlink_to(case_dir, target_is_directory=True)
+    proc = run_example(EXAMPLES / "plot_5_solution_pvd.py", examples_dir)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
