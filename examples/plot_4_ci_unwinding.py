@@ -99,7 +99,7 @@ assert np.count_nonzero(np.diff((count > 0).astype(int))) == 2  # one run of mix
 # %%
 # The plateau torque against the biphasic model: within 5 %, the size of the coarse
 # mesh's own error (M at the natural state is 2.6 % below the finest mesh's on the
-# 1×1×12 mesh) plus the 3-coil rod's clamp layers; measured 2.0 %.
+# 1×1×12 mesh) plus the 3-coil rod's clamp layers; measured 2.0–2.5 %.
 plateau, reference = models["fe"]["plateau_torque_mean"], models["biphasic"]["plateau_torque_mean"]
 print(f"plateau: FE {plateau:.5f} N·mm, rod {models['rod']['plateau_torque_mean']:.5f}, "
       f"biphasic {reference:.5f} ({plateau / reference - 1:+.1%})")
@@ -108,7 +108,7 @@ assert abs(plateau / reference - 1) < 0.05
 # %%
 # The energy balance between the snaps, over the unwinding: the reported loads are the
 # energy's derivatives, up to the trapezoidal rule on the follower's steps (measured
-# 4.7e-4 of the work; asserted 2e-3).
+# 2.6e-4 to 4.7e-4 of the work; asserted 2e-3).
 balance = models["fe"]["energy_balance_unwinding"]["relative"]
 print(f"energy balance over the unwinding: {balance:.1e} of the work")
 assert balance < 2e-3
