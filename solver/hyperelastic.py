@@ -33,7 +33,7 @@ kept down to ‖g_f‖ ~ 1e-2 N, where it stalls (convergence factor ~0.99 per i
 20 of the first 63 steps of the ci run failed and were cut, against 4 with 2.
 ``tangent="exact"`` always gives d²Π/du².
 
-Clamps (conventions.md): every dof of the 'bottom' and 'top' node groups is clamped.
+Clamps (docs/outputs.md): every dof of the 'bottom' and 'top' node groups is clamped.
 The bottom face is fixed (u = 0); the top face moves rigidly, x = Rz(φ)·X + w·e_z with
 φ = 2π(n − n0) and w = z − z0 (a finite rotation about the helix axis, the z axis).
 The loads are the consistent nodal reactions: the gradient at the clamped dofs is the
@@ -60,8 +60,8 @@ __all__ = ["FERod"]
 class FERod:
     """Hyperelastic FE rod clamped at both ends (implements ``ClampedModel``).
 
-    rod_mesh: ``mesh.rodmesh.RodMesh``; geometry: ``helixfem.case.Geometry`` (n0, z0,
-    chirality); material: ``helixfem.case.Material``; quadrature_order: Gauss degree of
+    rod_mesh: ``mesh.rodmesh.RodMesh``; geometry: ``casemodel.case.Geometry`` (n0, z0,
+    chirality); material: ``casemodel.case.Material``; quadrature_order: Gauss degree of
     exactness, 0 for the element's default (8 points for hex8, 27 for hex27).
 
     energy(x) is ``math.inf`` when det F ≤ 0 (or is not finite) at any quadrature

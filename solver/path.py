@@ -4,7 +4,7 @@
 waypoints in (n, z) and hands every converged, stable state to ``on_step`` as soon as
 it is found. One load step from the equilibrium x_A at (n_A, z_A) to (n_B, z_B):
 
-1. Predictor — from the tangent factorised at x_A (pitfalls.md: a kinematic predictor
+1. Predictor — from the tangent factorised at x_A (docs/design-notes.md: a kinematic predictor
    changes the volume of the incompressible rod; these do not): 'quadratic',
    x_A + h·t + h²·q with t = −H_ff⁻¹H_fc·c' the response to the clamp velocity and q the
    curvature fitted to the state before on the same segment; 'linear' (default), the
@@ -203,7 +203,7 @@ class PathControls:
 
 
 def controls_from_case(case, **overrides) -> PathControls:
-    """PathControls from a case's [protocol] and [solver] tables (helixfem.case)."""
+    """PathControls from a case's [protocol] and [solver] tables (casemodel.case)."""
     p, s, g = case.protocol, case.solver, case.geometry
     points = p.waypoints(g)
     # segments at constant n stretch the rod: no snap there, so the stretch may have its
@@ -239,7 +239,7 @@ def waypoints_from_case(case) -> list[tuple[float, float]]:
 
 
 class DescentStore:
-    """Where a snap's energy descent keeps its progress (the interface; solver.run has
+    """Where a snap's energy descent keeps its progress (the interface; helixfem.descent_file has
     the file-backed one). ``save(step, n, z, x, energy)`` receives every accepted iterate
     of the descent that leaves the stable state number ``step`` at (n, z), and its energy
     (N·mm) — an implementation decides how often to write; ``load(step, n, z, n_dofs)``

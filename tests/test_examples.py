@@ -8,6 +8,7 @@ solution.pvd are run by tests/test_unwind_ci.py, whose end-to-end run it is.
 
 import ast
 import os
+import runpy
 import subprocess
 import sys
 from pathlib import Path
@@ -30,6 +31,24 @@ def run_example(script: Path, examples_dir: Path, timeout: float = 1800):
                HELIXFEM_EXAMPLES_DIR=str(examples_dir))
     return subprocess.run([sys.executable, script.name], cwd=EXAMPLES, env=env,
                           capture_output=True, text=True, timeout=timeout)
+
+
+def run_example_in_process(script: Path, examples_dir: Path) -> dict:
+    """Run one example in this process, as sphinx-gallery does; returns its globals
+    (what the example computed, e.g. the Result of ``helixfem.run``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("HELIXFEM_EXAMPLES_DIR", str(examples_dir))
+        mp.setenv("PYVISTA_OFF_SCREEN", "true")
+        mp.chdir(EXAMPLES)
+        try:
+            return runpy.run_path(str(script), run_name="__main__")
+        finally:
+            plt.close("all")
 
 
 def test_there_are_examples_and_each_is_run_by_a_test():

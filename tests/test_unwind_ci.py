@@ -1,9 +1,10 @@
 """The whole paper's protocol on the 3D FE rod of cases/ci, end to end.
 
-``helixfem.run`` on cases/ci, through the gallery's example of it (3 coils of the
-paper's section and pitch, hex27, 180 elements, 5 475 dofs): mesh, stretch to
-z/L = 0.82, unwinding from n0 = 3 to −3 with the stability-aware path follower, the
-Kirchhoff models, post-processing.
+``helixfem.run`` (the public API) of cases/ci into a new directory, by the gallery's
+example of it (3 coils of the paper's section and pitch, hex27, 180 elements,
+5 475 dofs): mesh, stretch to z/L = 0.82, unwinding from n0 = 3 to −3 with the
+stability-aware path follower, the Kirchhoff models, post-processing; the command line
+is checked on the finished run.
 The run is checked against what issue 5 asks of the fig3 run, on this coarse rod:
 (+) → (+/−) → (−) with exactly one injection and one absorption, the perversion
 travelling monotonically from the turned clamp to the other, the plateau torque against
@@ -36,34 +37,40 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_examples import run_example
+from test_examples import run_example, run_example_in_process
 
+import helixfem
 from postprocess.summary import unwinding_rows
 from postprocess.tables import read_table
 
+CASE = Path(__file__).resolve().parents[1] / "cases" / "ci"
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 @pytest.fixture(scope="module")
-def ci_run(tmp_path_factory):
-    """The finished run's directory, summary.json and history. The run is the gallery's
-    ci example (examples/plot_4_ci_unwinding.py: `helixfem.run` on cases/ci, with a few
-    checks of its own) into a fresh HELIXFEM_EXAMPLES_DIR/ci — where .ci/run leaves it
-    for the documentation's gallery, which reads it back — or into a temporary folder.
-    HELIXFEM_CI_RUN names the directory of an earlier run of cases/ci to check instead
-    of running it again (when working on these checks)."""
-    import json
-
+def ci_result(tmp_path_factory):
+    """The finished run as ``helixfem.run`` returns it. The run is the gallery's ci
+    example (examples/plot_4_ci_unwinding.py: ``helixfem.run`` of cases/ci, with a few
+    checks of its own), run in this process into a fresh HELIXFEM_EXAMPLES_DIR/ci —
+    where .ci/run leaves it for the documentation's gallery, which reads it back — or
+    into a temporary folder. HELIXFEM_CI_RUN names the directory of an earlier run of
+    cases/ci to check instead of running it again (when working on these checks)."""
     reuse = os.environ.get("HELIXFEM_CI_RUN")
     if reuse:
-        case_dir = Path(reuse).resolve()
-    else:
-        examples_dir = Path(os.environ.get("HELIXFEM_EXAMPLES_DIR")
-                            or tmp_path_factory.mktemp("examples"))
-        case_dir = examples_dir / "ci"
-        shutil.rmtree(case_dir, ignore_errors=True)  # the example reads a finished run back
-        proc = run_example(EXAMPLES / "plot_4_ci_unwinding.py", examples_dir, timeout=3600)
-        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+        return helixfem.open_results(reuse)
+    examples_dir = Path(os.environ.get("HELIXFEM_EXAMPLES_DIR")
+                        or tmp_path_factory.mktemp("examples"))
+    shutil.rmtree(examples_dir / "ci", ignore_errors=True)  # it would read that one back
+    example = run_example_in_process(EXAMPLES / "plot_4_ci_unwinding.py", examples_dir)
+    return example["result"]
+
+
+@pytest.fixture(scope="module")
+def ci_run(ci_result):
+    """The finished run's directory, summary.json and history, read from the files."""
+    import json
+
+    case_dir = ci_result.directory
     summary = json.loads((case_dir / "results" / "summary.json").read_text())
     history = read_table(case_dir / "results" / "history.csv")
     return case_dir, summary, history
@@ -193,10 +200,47 @@ def test_compare_of_the_ci_run_reads_what_its_summary_says(ci_run, tmp_path):
     assert abs(float(row["plateau_fe_vs_biphasic_same_n"])) < 0.05
 
 
+def test_the_api_result_holds_what_the_run_wrote(ci_result, ci_run):
+    """helixfem.run's Result is the directory's files read back: the history column by
+    column, its event rows, summary.json, the Kirchhoff tables; open_results reads the
+    same from the directory alone."""
+    case_dir, summary, h = ci_run
+    again = helixfem.open_results(case_dir)
+    for result in (ci_result, again):
+        assert result.directory == case_dir
+        assert result.case == helixfem.load_case(CASE)
+        assert set(result.history) == set(h)
+        for name, column in h.items():
+            np.testing.assert_array_equal(result.history[name], column, err_msg=name)
+        assert result.summary == summary
+        fe = summary["models"]["fe"]
+        assert [e["event"] for e in result.events] == ["injection", "absorption"]
+        assert [e["n"] for e in result.events] == [fe["injection"]["n"],
+                                                   fe["absorption"]["n"]]
+        for model in ("rod", "biphasic"):
+            table = read_table(case_dir / "results" / f"{model}.csv")
+            np.testing.assert_array_equal(getattr(result, model)["torque"], table["torque"])
+        assert result.solution_pvd == case_dir / "results" / "solution.pvd"
+        assert result.solve["completed"] is True
+
+
+def test_the_command_refuses_to_replace_the_finished_run(ci_run):
+    """`helixfem solve` on the API's finished run: exit status 2 with one line naming
+    --resume and --overwrite, and the history untouched."""
+    case_dir, _, _ = ci_run
+    before = (case_dir / "results" / "history.csv").read_bytes()
+    proc = subprocess.run([sys.executable, "-m", "helixfem", "solve", str(case_dir)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    assert "--resume" in proc.stderr and "--overwrite" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert (case_dir / "results" / "history.csv").read_bytes() == before
+
+
 def test_the_solution_pvd_example_reads_the_run(ci_run, tmp_path):
     """The gallery's example that opens results/solution.pvd with pyvista, on this run:
-    its checks (the frame's field data against the history row, the handedness along
-    the rod against α) pass."""
+    its checks (the frame's field data against the history row, the clamps' kinematics,
+    the handedness along the rod against α and the perversion) pass."""
     case_dir, _, _ = ci_run
     examples_dir = case_dir.parent
     if case_dir.name != "ci":  # a run named otherwise (HELIXFEM_CI_RUN): link it as ci
