@@ -32,6 +32,8 @@ copyright = "the helixfem developers"
 release = version = __version__
 
 extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
     "myst_parser",
     "sphinx_gallery.gen_gallery",
     "helixfem_docs",
@@ -53,6 +55,12 @@ sphinx_gallery_conf = {
     "remove_config_comments": True,
     "abort_on_example_error": True,
 }
+
+# the API page renders the code's numpydoc docstrings
+napoleon_google_docstring = False
+napoleon_numpy_docstring = True
+autodoc_typehints = "none"
+autodoc_member_order = "bysource"
 
 html_theme = "furo"
 html_title = f"helixfem {release}"

@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pyvista as pv
 
-from helixfem.case import case_from_dict
+from casemodel.case import case_from_dict
 from kirchhoff.biphasic import BiphasicRod, equilibrium, profile
 from kirchhoff.rod import write_rod_results
 from postprocess.summary import model_summary

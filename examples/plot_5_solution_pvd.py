@@ -99,7 +99,7 @@ for name in ("n", "z", "torque", "tension", "energy", "alpha"):
 # %%
 # The clamps: the bottom face does not move, and the top face is the rigid motion of
 # the top mandrel, x = Rz(φ)·X + (z − z0)·e_z with φ = 2π(n − n0), to round-off.
-case = helixfem.load_case(directory)
+case = result.case
 n0, z0 = case.geometry.coils, case.geometry.z0
 X, u = np.asarray(frame.points), np.asarray(frame.point_data["displacement"])
 bottom, top = s == 0.0, np.isclose(s, L, rtol=1e-12)

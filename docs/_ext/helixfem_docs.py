@@ -24,10 +24,8 @@ GENERATED = "_generated"
 
 def schema_rows():
     """(table, key, default, allowed, doc) of every case key, from the case model."""
-    try:  # the case model's own package, once it is split out of the app
-        from casemodel import schema_rows as rows
-    except ImportError:
-        from helixfem.case import schema_rows as rows
+    from casemodel.case import schema_rows as rows
+
     return list(rows())
 
 
