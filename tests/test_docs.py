@@ -109,3 +109,34 @@ def test_pictures_in_the_docs_are_small():
     assert pictures
     for p in pictures:
         assert p.stat().st_size < 300_000, p.name
+
+
+def _python_blocks(text: str) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", text, re.S)
+
+
+@pytest.mark.parametrize("page", [ROOT / "README.md", DOCS / "getting-started.md",
+                                  DOCS / "api.md"], ids=lambda p: p.name)
+def test_the_python_quick_starts_use_the_api_that_exists(page):
+    """Every ``helixfem.NAME`` and ``result.NAME`` in a page's Python blocks is part of
+    the public API (helixfem.__all__, the fields of helixfem.Result), every keyword of
+    helixfem.run is one of its parameters, and each block compiles. (The ci example in
+    the gallery runs the same calls; tests/test_unwind_ci.py runs it.)"""
+    import dataclasses
+    import inspect
+
+    import helixfem
+
+    blocks = _python_blocks(page.read_text(encoding="utf-8"))
+    assert blocks, page.name
+    fields = {f.name for f in dataclasses.fields(helixfem.Result)}
+    run_parameters = set(inspect.signature(helixfem.run).parameters)
+    for block in blocks:
+        compile(block, page.name, "exec")
+        for name in re.findall(r"\bhelixfem\.(\w+)", block):
+            assert name in helixfem.__all__, (page.name, name)
+        for name in re.findall(r"\bresult\.(\w+)", block):
+            assert name in fields, (page.name, name)
+        for call in re.findall(r"helixfem\.run\(([^)]*)\)", block):
+            for keyword in re.findall(r"(\w+)=", call):
+                assert keyword in run_parameters, (page.name, keyword)
