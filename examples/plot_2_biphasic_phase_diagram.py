@@ -71,6 +71,7 @@ axes[0].set_ylabel("T (N)")
 axes[1].set_ylabel("M (N·mm)")
 axes[2].set_ylabel("α")
 axes[2].set_xlabel("n (turns)")
+axes[2].invert_xaxis()  # the unwinding runs from n0 to −n0, as in the paper
 axes[0].legend(fontsize=8)
 axes[1].set_title("dotted: the paper's eq. (6)", fontsize=9)
 fig.tight_layout()

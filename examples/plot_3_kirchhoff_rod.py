@@ -72,6 +72,7 @@ for event, marker in (("injection", "v"), ("absorption", "^")):
 ax_t.set_ylabel("T (N)")
 ax_m.set_ylabel("M (N·mm)")
 ax_m.set_xlabel("n (turns)")
+ax_m.invert_xaxis()  # the unwinding runs from n0 to −n0, as in the paper
 ax_m.legend(fontsize=8)
 ax_t.set_title(f"{n0:g} coils at z/L = 0.82")
 fig.tight_layout()

@@ -68,6 +68,7 @@ for event, marker in (("injection", "v"), ("absorption", "^")):
 ax_t.set_ylabel("T (N)")
 ax_m.set_ylabel("M (N·mm)")
 ax_m.set_xlabel("n (turns)")
+ax_m.invert_xaxis()  # the unwinding runs from n0 to −n0, as in the paper
 ax_m.legend(fontsize=8, ncol=2)
 ax_t.set_title("cases/ci: 3 coils at z/L = 0.82")
 fig.tight_layout()
@@ -83,6 +84,7 @@ ax.plot(fe["n"][rows], fe["alpha"][rows], "C3", label="α (FE)")
 ax.plot(rod["n"][unwinding(rod)], rod["alpha"][unwinding(rod)], "C0--", label="α (rod)")
 ax.plot(fe["n"][rows], fe["perversion"][rows], "k.", ms=3, label="perversion s/L (FE)")
 ax.set(xlabel="n (turns)", ylim=(-0.05, 1.05))
+ax.invert_xaxis()
 ax.legend(fontsize=8)
 fig.tight_layout()
 
