@@ -1,18 +1,19 @@
 """The whole paper's protocol on the 3D FE rod of cases/ci, end to end.
 
-``helixfem.run`` (the public API) of cases/ci into a new directory (3 coils of the
-paper's section and pitch, hex27, 180 elements, 5 475 dofs): mesh, stretch to
-z/L = 0.82, unwinding from n0 = 3 to −3 with the stability-aware path follower, the
-Kirchhoff models, post-processing; the command line is checked on the finished run.
+``helixfem.run`` (the public API) of cases/ci into a new directory, by the gallery's
+example of it (3 coils of the paper's section and pitch, hex27, 180 elements,
+5 475 dofs): mesh, stretch to z/L = 0.82, unwinding from n0 = 3 to −3 with the
+stability-aware path follower, the Kirchhoff models, post-processing; the command line
+is checked on the finished run.
 The run is checked against what issue 5 asks of the fig3 run, on this coarse rod:
 (+) → (+/−) → (−) with exactly one injection and one absorption, the perversion
 travelling monotonically from the turned clamp to the other, the plateau torque against
 the biphasic model, the snaps against the finite Kirchhoff rod of the same case, energy
 balance between snaps, every reported state stable.
 
-This is the suite's one long test (~1 500 Newton iterations on 5 475 dofs; see README,
-Verification): the snaps and the soft stretch past the absorption are what a shorter
-protocol would not have.
+This is the suite's one long test (~1 500 Newton iterations on 5 475 dofs; see
+docs/verification.md): the snaps and the soft stretch past the absorption are what a
+shorter protocol would not have.
 
 Measured (2026-12-13, `helixfem run` on a copy of cases/ci: 187 states, 1 491 Newton
 iterations, the solve 144 s and the whole test 163 s alone on 2 cores; before the snap's
@@ -29,30 +30,39 @@ biphasic model:
 
 import csv
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_examples import run_example, run_example_in_process
 
 import helixfem
 from postprocess.summary import unwinding_rows
 from postprocess.tables import read_table
 
 CASE = Path(__file__).resolve().parents[1] / "cases" / "ci"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 @pytest.fixture(scope="module")
 def ci_result(tmp_path_factory):
-    """The finished run as ``helixfem.run`` returns it. HELIXFEM_CI_RUN names the
-    directory of an earlier run of cases/ci to check instead of running it again (when
-    working on these checks)."""
+    """The finished run as ``helixfem.run`` returns it. The run is the gallery's ci
+    example (examples/plot_4_ci_unwinding.py: ``helixfem.run`` of cases/ci, with a few
+    checks of its own), run in this process into a fresh HELIXFEM_EXAMPLES_DIR/ci —
+    where .ci/run leaves it for the documentation's gallery, which reads it back — or
+    into a temporary folder. HELIXFEM_CI_RUN names the directory of an earlier run of
+    cases/ci to check instead of running it again (when working on these checks)."""
     reuse = os.environ.get("HELIXFEM_CI_RUN")
     if reuse:
         return helixfem.open_results(reuse)
-    case_dir = tmp_path_factory.mktemp("ci") / "ci"
-    return helixfem.run(helixfem.load_case(CASE), case_dir)
+    examples_dir = Path(os.environ.get("HELIXFEM_EXAMPLES_DIR")
+                        or tmp_path_factory.mktemp("examples"))
+    shutil.rmtree(examples_dir / "ci", ignore_errors=True)  # it would read that one back
+    example = run_example_in_process(EXAMPLES / "plot_4_ci_unwinding.py", examples_dir)
+    return example["result"]
 
 
 @pytest.fixture(scope="module")
@@ -222,10 +232,13 @@ def test_the_api_result_holds_what_the_run_wrote(ci_result, ci_run):
         for name, column in h.items():
             np.testing.assert_array_equal(result.history[name], column, err_msg=name)
         assert result.summary == summary
+        # the event rows as written (summary.json counts the settled events of those)
+        rows = np.flatnonzero(np.asarray(h["event"], dtype=str) != "")
+        assert [e["step"] for e in result.events] == list(h["step"][rows])
+        assert [e["event"] for e in result.events] == list(h["event"][rows])
         fe = summary["models"]["fe"]
-        assert [e["event"] for e in result.events] == ["injection", "absorption"]
-        assert [e["n"] for e in result.events] == [fe["injection"]["n"],
-                                                   fe["absorption"]["n"]]
+        for kind in ("injection", "absorption"):
+            assert fe[kind]["n"] in [e["n"] for e in result.events if e["event"] == kind]
         for model in ("rod", "biphasic"):
             table = read_table(case_dir / "results" / f"{model}.csv")
             np.testing.assert_array_equal(getattr(result, model)["torque"], table["torque"])
@@ -244,3 +257,16 @@ def test_the_command_refuses_to_replace_the_finished_run(ci_run):
     assert "--resume" in proc.stderr and "--overwrite" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
     assert (case_dir / "results" / "history.csv").read_bytes() == before
+
+
+def test_the_solution_pvd_example_reads_the_run(ci_run, tmp_path):
+    """The gallery's example that opens results/solution.pvd with pyvista, on this run:
+    its checks (the frame's field data against the history row, the clamps' kinematics,
+    the handedness along the rod against α and the perversion) pass."""
+    case_dir, _, _ = ci_run
+    examples_dir = case_dir.parent
+    if case_dir.name != "ci":  # a run named otherwise (HELIXFEM_CI_RUN): link it as ci
+        examples_dir = tmp_path
+        (tmp_path / "ci").symlink_to(case_dir, target_is_directory=True)
+    proc = run_example(EXAMPLES / "plot_5_solution_pvd.py", examples_dir)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
