@@ -40,6 +40,17 @@ def test_the_case_file_page_lists_every_key_of_the_schema_under_its_table():
     assert "{include} _generated/case-keys.md" in page
 
 
+def test_the_case_file_page_says_which_keys_a_resume_may_change():
+    from casemodel.case import resume_rows
+
+    text = helixfem_docs.resume_key_table()
+    for table, key, kind, _ in resume_rows():
+        verdict = "may change" if kind == "run" else "refused"
+        assert f"| `[{table}] {key}` | {verdict} |" in text, (table, key)
+    page = (DOCS / "case-file.md").read_text(encoding="utf-8")
+    assert "{include} _generated/resume-keys.md" in page
+
+
 def test_the_generated_tables_escape_what_would_break_a_markdown_table():
     rows = [("t", "k", "x", "a | b", "|x| / y")]
     line = helixfem_docs.case_key_tables(rows).splitlines()[-1]
@@ -65,7 +76,7 @@ def test_every_subcommand_is_documented():
 
 def test_the_generated_pages_are_written_where_the_pages_include_them(tmp_path):
     written = helixfem_docs.write_generated(tmp_path)
-    assert [p.name for p in written] == ["case-keys.md", "cli.md"]
+    assert [p.name for p in written] == ["case-keys.md", "resume-keys.md", "cli.md"]
     assert all(p.read_text(encoding="utf-8").strip() for p in written)
 
 

@@ -5,6 +5,9 @@ At ``builder-inited`` it writes, under ``docs/_generated/`` (not in git):
 - ``case-keys.md``: one table per ``case.toml`` table, every key with its default, what
   is allowed and what it means, straight from the case schema (``schema_rows()``), so
   the case-file page cannot drift from the loader that validates the keys;
+- ``resume-keys.md``: which keys a ``--resume`` may change (they only change how the
+  run proceeds) and which it refuses (they change the equilibria), each with why,
+  from the same classification the resume applies (``casemodel.case.resume_rows()``);
 - ``cli.md``: the ``--help`` of ``helixfem`` and of each of its subcommands, from the
   same argparse parser the command uses.
 
@@ -17,7 +20,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["case_key_tables", "cli_reference", "schema_rows", "write_generated", "setup"]
+__all__ = ["case_key_tables", "cli_reference", "resume_key_table", "schema_rows",
+           "write_generated", "setup"]
 
 GENERATED = "_generated"
 
@@ -71,14 +75,30 @@ def case_key_tables(rows=None) -> str:
     return "\n".join(out).lstrip("\n") + "\n"
 
 
+def resume_key_table(rows=None) -> str:
+    """Markdown: one table of every key, "run" (a resume may change it) or "physics" (a
+    resume, kirchhoff and post refuse results made with another value), and why."""
+    if rows is None:
+        from casemodel.case import resume_rows
+
+        rows = list(resume_rows())
+    out = ["| key | on a resume | why |", "|---|---|---|"]
+    for table, key, kind, why in rows:
+        out.append(f"| `[{table}] {key}` | {'may change' if kind == 'run' else 'refused'} | "
+                   f"{_cell(why)} |")
+    return "\n".join(out) + "\n"
+
+
 def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
     action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return dict(action.choices)
 
 
 def _help(parser: argparse.ArgumentParser, width: int = 88) -> str:
-    # a fixed width: the page must not depend on the terminal that built it
-    parser.formatter_class = lambda prog: argparse.HelpFormatter(prog, width=width)
+    # a fixed width: the page must not depend on the terminal that built it; the
+    # description and epilog (the exit statuses) keep their lines
+    parser.formatter_class = lambda prog: argparse.RawDescriptionHelpFormatter(prog,
+                                                                               width=width)
     return parser.format_help().rstrip()
 
 
@@ -104,7 +124,8 @@ def write_generated(srcdir: str | Path) -> list[Path]:
     """Write the generated pages under ``srcdir/_generated``; returns their paths."""
     out = Path(srcdir) / GENERATED
     out.mkdir(exist_ok=True)
-    pages = {"case-keys.md": case_key_tables(), "cli.md": cli_reference()}
+    pages = {"case-keys.md": case_key_tables(), "resume-keys.md": resume_key_table(),
+             "cli.md": cli_reference()}
     for name, text in pages.items():
         _write_if_changed(out / name, text)
     return [out / name for name in pages]
