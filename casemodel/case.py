@@ -85,7 +85,7 @@ PHYSICS_TABLES = {
     "protocol": "the loading path",
     "solver": "the converged states",
     "output": "what is kept",
-    "rod": "the Kirchhoff rod model's discretisation",
+    "rod": "the Kirchhoff rod model (its discretisation and stretching stiffness)",
 }
 
 # the solver keys that change only the way Newton reaches a state: the converged states
@@ -96,8 +96,11 @@ _NEWTON_PATH = ("where Newton starts or how it moves: the converged states diffe
 # that minimum is the state after the snap
 _SNAP_MINIMUM = ("which minimum a snap's descent may find, the state after the snap: a "
                  "physics key to be safe")
-# threads and the linear solver: the same equations, another order of the sums
-_ROUND_OFF = "round-off only (far below the Newton tolerance): the same equations solved"
+# threads and the linear solver: the same equations, another order of the sums. Round-off
+# may still change which steps the step control takes (two PARDISO runs of one case took
+# 8 and 11 steps to the same end), but every state is an equilibrium of the same rod.
+_ROUND_OFF = ("round-off only, far below the Newton tolerance (the steps taken may differ, "
+              "each state is an equilibrium of the same rod): the same equations solved")
 
 
 def _positive(x):
@@ -248,8 +251,8 @@ class Protocol:
                        kind=(list, tuple))
     initial_step: float = _key(0.004, "first step, in (n/|n0|, z/L) units",
                                check=_positive, allowed="> 0",
-                               run_only="the first step and the first after a snap: "
-                               f"{_SAMPLED} and how finely a snap is located")
+                               run_only="the first step and the first after a snap, "
+                               f"which also set how finely a snap is located: {_SAMPLED}")
     min_step: float = _key(1e-5, "smallest step before the run stops",
                            check=_positive, allowed="> 0",
                            run_only="when the follower gives up (and how finely a snap is "
