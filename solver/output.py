@@ -294,9 +294,9 @@ def vtu_bytes(grid) -> bytes:
     (inline binary, zlib-compressed), made in memory: VTK's own file writer crashes the
     process on a full disk (a segfault in its compressed writer), while a failing
     :func:`atomic_write_bytes` of these bytes raises OSError and leaves nothing."""
-    import vtk
+    from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridWriter  # not all of `vtk`
 
-    writer = vtk.vtkXMLUnstructuredGridWriter()
+    writer = vtkXMLUnstructuredGridWriter()
     writer.SetInputData(grid)
     writer.SetDataModeToBinary()
     writer.SetCompressorTypeToZLib()
