@@ -39,7 +39,7 @@ import time
 from pathlib import Path
 
 import solver.linear as linear
-import solver.path as path
+import solver.snaps as snaps
 from casemodel.case import load_case
 from solver.fe_case import kernel_threads
 from solver.hyperelastic import FERod
@@ -54,7 +54,7 @@ PROFILE = Profile()
 def _instrument(model: FERod, solver: linear.DirectSolver) -> None:
     profile_evaluations(model, PROFILE)  # the snap's softer copies too
     solver.profile = PROFILE  # every factorisation of the path goes through it
-    path.snap_to_stable = PROFILE.wrap("snaps", path.snap_to_stable)
+    snaps.snap_to_stable = PROFILE.wrap("snaps", snaps.snap_to_stable)
 
 
 def _report(wall, records, model):

@@ -67,7 +67,7 @@ def _timed(totals):
     module attributes, restored on exit): totals[name] = [seconds, calls], exclusive (a
     factorisation inside the eigenvalue estimate counts as a factorisation only)."""
     import kirchhoff.rod_output as ro
-    import solver.newton as sn
+    import solver.nonlinear as nl
     import solver.stability as ss
 
     children = []  # time spent in timed calls nested in the open ones
@@ -94,9 +94,9 @@ def _timed(totals):
                (KirchhoffRod, "gradient", "rod gradient"),
                (KirchhoffRod, "hessian", "rod Hessian (+gradient)"),
                (KirchhoffRod, "chirality", "rod chirality"),
-               (sn, "factorize", "factorisations"), (ss, "factorize", "factorisations"),
+               (nl, "factorize", "factorisations"), (ss, "factorize", "factorisations"),
                (ss, "lowest_eigenpairs", "eigenvalues (ARPACK, dense eigh)"),
-               (sn.FreeBlocks, "split", "FreeBlocks.split"),
+               (nl.FreeBlocks, "split", "FreeBlocks.split"),
                (ro, "contact_gap", "output: contact_gap"),
                (ro, "atomic_write_text", "output: files"), (ro, "write_pvd", "output: files"),
                (ro.HistoryFile, "append", "output: files")]

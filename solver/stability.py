@@ -24,14 +24,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from solver.linear import Factor, factorize
-from solver.newton import (
-    FreeBlocks,
-    NewtonControls,
-    NewtonResult,
-    constrained_minimum,
-    minimize_energy,
-    residual_resolution,
-)
+from solver.constrained import constrained_minimum
+from solver.descent import minimize_energy
+from solver.nonlinear import FreeBlocks, NewtonControls, NewtonResult, residual_resolution
 
 __all__ = [
     "Linearisation",

@@ -746,7 +746,7 @@ class SoftQuartic:
 
 
 def test_descent_corrector_finishes_where_newton_overshoots_a_soft_mode():
-    from solver.path import _correct
+    from solver.correctors import _correct
 
     m = SoftQuartic()
     y = np.array([0.0, 0.0, 1e-3])  # the old state, the clamp moved: predictor 'none'
@@ -783,12 +783,12 @@ def test_a_first_try_at_the_locate_tolerance_keeps_the_fallbacks(monkeypatch):
     (λ1 = 1e-3 against λ2 ≈ 1: soft), the clamp moved by 1e-6, which moves q by ~1e-3
     (εq ≈ w), and the split's moves capped at 1e-5 (30 rounds cannot get there): the
     step is taken by the descent, and no snap is tried."""
-    import solver.path as path
+    import solver.snaps as snaps
 
     def no_snap(*args, **kwargs):
         raise AssertionError("the step snapped")
 
-    monkeypatch.setattr(path, "snap_to_stable", no_snap)
+    monkeypatch.setattr(snaps, "snap_to_stable", no_snap)
     m = SoftQuartic(eps=1e-3)
     controls = PathControls(initial_step=1e-6, min_step=1e-6, max_step=1e-6,
                             locate_tolerance=1e-6, length_scale=1e-5, predictor="none")
@@ -806,6 +806,7 @@ def test_a_soft_step_retries_from_the_linear_predictor_before_it_snaps(monkeypat
     first quadratic try of SoftQuartic's path is made to fail: the step must then be
     predicted linearly, converge, and no snap be tried."""
     import solver.path as path
+    import solver.snaps as snaps
 
     def no_snap(*args, **kwargs):
         raise AssertionError("the step snapped")
@@ -822,7 +823,7 @@ def test_a_soft_step_retries_from_the_linear_predictor_before_it_snaps(monkeypat
         return replace(res, converged=False) if used.count("quadratic") == 1 and (
             used[-1] == "quadratic") else res
 
-    monkeypatch.setattr(path, "snap_to_stable", no_snap)
+    monkeypatch.setattr(snaps, "snap_to_stable", no_snap)
     monkeypatch.setattr(path, "_predict", recording_predict)
     monkeypatch.setattr(path, "_correct", failing_first_quadratic)
     m = SoftQuartic(eps=1e-3)
@@ -963,13 +964,13 @@ def test_a_failed_snap_leaves_its_last_iterate_in_the_store(monkeypatch):
     descent saves one iterate, then gives up) makes the follower stop, but the store
     keeps the iterate, so that --resume continues that descent with a new budget
     (``[solver] snap_iterations``) instead of starting it again."""
-    import solver.path as path_module
+    import solver.snaps as snaps
 
     def failing(model, x, *args, on_accept=None, **kw):
         on_accept(x, float(model.energy(x)))
         return None
 
-    monkeypatch.setattr(path_module, "snap_to_stable", failing)
+    monkeypatch.setattr(snaps, "snap_to_stable", failing)
     m = Truss()
     store = DescentStore()
     delivered = []
@@ -989,16 +990,16 @@ def test_the_snap_descent_extrapolates_only_when_asked(monkeypatch, snap_extrapo
     way the truss snaps to its far branch, exact to 1e-6 (as in the test above)."""
     import dataclasses
 
-    import solver.path as path_module
+    import solver.snaps as snaps
 
     seen = []
-    real = path_module.snap_to_stable
+    real = snaps.snap_to_stable
 
     def spy(model, x, mode, lam, blocks, controls, *args, **kw):
         seen.append(controls.extrapolate)
         return real(model, x, mode, lam, blocks, controls, *args, **kw)
 
-    monkeypatch.setattr(path_module, "snap_to_stable", spy)
+    monkeypatch.setattr(snaps, "snap_to_stable", spy)
     m = Truss()
     _, wc, _, far, _ = truss_exact(m)
     controls = dataclasses.replace(TRUSS_CONTROLS, snap_extrapolate=snap_extrapolate)
@@ -1015,7 +1016,7 @@ def test_a_release_within_the_works_uncertainty_is_no_snap():
     N·mm, released 1.2e-8 N·mm, above 1e-9·E, within the bracket's uncertainty
     ½|Δg_c·Δx_c| = 6.7e-8): no snap. The injection (0.5 N·mm against 2.7e-4), or the
     same small release with a changed perversion count, are snaps."""
-    from solver.path import _no_jump
+    from solver.snaps import _no_jump
 
     controls = PathControls()
     near_fold = dict(energy_before=10.661932, energy_after=10.662119, work=1.87e-4,

@@ -1,0 +1,110 @@
+"""Step control of the path follower: the state it keeps between steps, the polyline the
+steps land on, whether a converged step stayed on its branch (:func:`_jumped`) and the
+size of the next step (:func:`_next_step`), in the normalised plane (n/n_scale,
+z/z_scale)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from solver.nonlinear import FreeBlocks, NewtonResult
+from solver.path_controls import PathControls
+from solver.stability import Linearisation
+
+
+@dataclass
+class _State:
+    """The follower's state between steps: an accepted equilibrium and its tangent."""
+
+    x: np.ndarray
+    gradient: np.ndarray
+    energy: float
+    lin: Linearisation
+    stage: int
+    arc: float
+    n: float
+    z: float
+    h: float
+    step: int
+    x_previous: np.ndarray | None = None  # the state before, on the same stage
+    arc_previous: float = math.nan
+    # the regular, cut-free step that reached this state on its stage: its length and
+    # Newton iterations (NaN, 0 otherwise), what _next_step compares the next one with
+    last_step: float = math.nan
+    last_iterations: int = 0
+
+
+class _Segments:
+    """The polyline: normalised segment lengths and exact points along it."""
+
+    def __init__(self, waypoints: Sequence[tuple[float, float]], controls: PathControls):
+        self.points = [(float(n), float(z)) for n, z in waypoints]
+        if len(self.points) < 1:
+            raise ValueError("follow_path needs at least one waypoint")
+        self.lengths = [
+            math.hypot((b[0] - a[0]) / controls.n_scale, (b[1] - a[1]) / controls.z_scale)
+            for a, b in zip(self.points[:-1], self.points[1:], strict=True)
+        ]
+
+    def __len__(self) -> int:
+        return len(self.lengths)
+
+    def point(self, stage: int, arc: float) -> tuple[float, float]:
+        if arc >= self.lengths[stage]:
+            return self.points[stage + 1]
+        (n0, z0), (n1, z1) = self.points[stage], self.points[stage + 1]
+        t = arc / self.lengths[stage]
+        return n0 + t * (n1 - n0), z0 + t * (z1 - z0)
+
+
+def _next_step(state: _State, step_len: float, iterations: int, cuts: int, same: bool,
+               controls: PathControls, cap: float) -> float:
+    """The next step's size after an accepted one of length ``step_len`` from ``state``
+    whose converged try took ``iterations`` Newton iterations, after ``cuts`` cuts.
+
+    After a cut: the step that converged. A fast step (≤ fast_iterations): ×growth.
+    Otherwise the cost per unit of path, iterations/length, decides, against the
+    regular step before (state.last_step, on the same stage, no cut):
+    - this step was the longer one: ×growth again if it cost less per unit of path,
+      else back to the length before;
+    - it was as long: ×growth (a probe) if it took no more iterations;
+    - else the same length.
+    Why not the fast rule alone: on the nearly incompressible rod Newton's iterations
+    have a floor of 5–8 whatever the step (the corrector's work on the stiff volumetric
+    modes and, from a soft state, on the split-off mode), and a step cut near a critical
+    point never grew again. Measured on the default-mesh fig2-z093 run past its
+    absorption: 0.002-turn steps at 7 iterations each, the same count as the
+    0.018–0.027-turn steps of its plateau, which would have been ~3 000 steps to −n0."""
+    if cuts:
+        return step_len
+    if iterations <= controls.fast_iterations:
+        return min(state.h * controls.growth, cap)
+    h_prev, n_prev = state.last_step, state.last_iterations
+    if not controls.step_cost or not same or not math.isfinite(h_prev) or n_prev <= 0:
+        return state.h
+    if step_len > h_prev * (1.0 + 1e-9):
+        if iterations / step_len < n_prev / h_prev:
+            return min(state.h * controls.growth, cap)
+        return h_prev
+    if step_len >= h_prev * (1.0 - 1e-9) and iterations <= n_prev:
+        return min(state.h * controls.growth, cap)
+    return state.h
+
+
+def _jumped(state: _State, res: NewtonResult, blocks: FreeBlocks,
+            controls: PathControls) -> bool:
+    """Did Newton leave the branch? Along a branch dE = g_c·dx_c (the reactions' work),
+    so the energy change of a step must match the trapezoidal work ½(g_c,A + g_c,B)·Δx_c
+    up to the rule's O(h³) error; a converged state that misses it by more than
+    ``jump_tolerance`` of the step's work lies on another branch (Newton slid across a
+    fold). Such a step is cut like a failed one, which bisects towards the fold."""
+    c = blocks.clamped
+    dc = res.x[c] - state.x[c]
+    work = 0.5 * float((state.gradient[c] + res.gradient[c]) @ dc)
+    de = res.energy - state.energy
+    noise = 1e3 * np.finfo(float).eps * max(abs(res.energy), abs(state.energy))
+    return abs(de - work) > controls.jump_tolerance * max(abs(work), abs(de)) + noise
