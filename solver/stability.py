@@ -23,9 +23,9 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from solver.linear import Factor, factorize
 from solver.constrained import constrained_minimum
 from solver.descent import minimize_energy
+from solver.linear import Factor, factorize
 from solver.nonlinear import FreeBlocks, NewtonControls, NewtonResult, residual_resolution
 
 __all__ = [
