@@ -239,7 +239,7 @@ def soft_mode_solve(
     steps and 987 factorisations, with 10 cuts). Split off, the soft amplitude is a
     scalar root, found in 2–5 rounds of 1–7 iterations each: 6 steps and 75
     factorisations over the same stretch (measured 2026-12-13 with
-    benchmarks/fe_unwind.py --frame, see solver.path._correct).
+    benchmarks/fe_unwind.py --frame, see solver.correctors._correct).
 
     Returns a NewtonResult: converged when ‖g_f‖ ≤ tolerance·max(‖g_c‖, floor);
     ``iterations`` counts the bordered factorisations of all rounds.

@@ -38,7 +38,7 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     mode (_soft) the Levenberg–Marquardt descent of the energy first, with
     ``controls.descent_corrector`` iterations, and Newton from the same y only if it
     fails. Before both, when ``soft_mode`` = (mode, λ) of that state is given, the
-    soft mode split off (solver.newton.soft_mode_solve, moves ≤ ``max_move`` mm); if
+    soft mode split off (solver.constrained.soft_mode_solve, moves ≤ ``max_move`` mm); if
     it fails and not ``fallback``, the step fails at once (the follower passes
     fallback=False on a step's first try, unless its failure would be a snap, not a
     cut: after the split failed there, the descent and Newton failed too, 10 times out
@@ -61,7 +61,7 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     search's 10 halvings cannot shorten enough: Newton stalled at ‖g_f‖ ~ 1e-4 N and
     the steps were cut to 1e-4 (a few thousand steps per turn). The descent bounds that
     step by its trust region. What it finds is a local minimum: the caller's energy
-    balance test (_jumped) and stability test still decide whether it is on the branch.
+    balance test (solver.step_control._jumped) and stability test still decide whether it is on the branch.
     Only from a state with a ``soft`` mode (_soft): elsewhere a failed Newton means a
     step too long, which a cut fixes for less, and the descent is the slower corrector
     (8 steps of the ci rod's (+) branch: 115 iterations descent-first against 59).

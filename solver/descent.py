@@ -57,11 +57,11 @@ def minimize_energy(
     accepted iterate. Why not pseudo-dynamics: its step is bounded by the stiffest mode,
     hundreds of steps on the stiff 3D rod, where one LM step costs one factorisation.
 
-    Converged means the residual test of :func:`newton_solve`; the caller checks the
+    Converged means the residual test of solver.newton.newton_solve; the caller checks the
     stability of the minimum found (a descent can stop on a degenerate saddle).
     ``trace``, if a list, receives (τ, accepted, ρ, E, ‖g_f‖) per iteration.
     ``on_accept(x, E)`` is called with every accepted iterate (a long descent saves its
-    progress there, see solver.path's descent store).
+    progress there, see solver.snaps.DescentStore).
     """
     blocks = blocks or FreeBlocks(model.n_dofs, model.clamped)
     f = blocks.free

@@ -79,13 +79,13 @@ class ClampedModel(Protocol):
 
 
 # Optional: a model may also define a chart in which the path follower's predictor
-# extrapolates (solver/path.py, _predict), three methods on dof vectors:
+# extrapolates (solver/predictor.py, _predict), three methods on dof vectors:
 #   chart_increment(x, dx) -> dq      linearised chart increment of dx at x
 #   chart_difference(xa, xb) -> dq    chart coordinates of xb minus those of xa
 #   chart_move(x, dq) -> x'           x moved by dq in the chart (inverse of the above)
 # The FE rod uses cylindrical coordinates about the helix axis (solver/chart.py).
 #
-# Optional too: retract(x, dx) -> x', the state the nonlinear solvers (solver/newton.py)
+# Optional too: retract(x, dx) -> x', the state the nonlinear solvers (solver/nonlinear.py)
 # move to for a step dx (zero at the clamps); to first order x + dx, which is what they
 # use without it. The FE rod turns each cross-section rigidly by its fitted rotation.
 

@@ -49,16 +49,16 @@ class NewtonControls:
                       stagnation_ratio · tolerance · scale (round-off floor); 0 disables.
     armijo            sufficient-decrease constant of the line search.
     max_backtracks    halvings of the step in the line search (2^-10 ≈ 1e-3 by default).
-    descent_iterations  iteration budget of :func:`minimize_energy` (a snap can travel far:
+    descent_iterations  iteration budget of solver.descent.minimize_energy (a snap can travel far:
                       the injection of the 3D ci rod took 1 727 iterations; 1 000, the
                       earlier budget, stopped it unconverged).
-    chord_steps       :func:`minimize_energy` takes up to this many extra descent steps
-                      with each factorisation (see _chord_steps); 0: one per step.
+    chord_steps       minimize_energy takes up to this many extra descent steps with
+                      each factorisation (see solver.descent._chord_steps); 0: one per step.
     retract           move by the model's ``retract(x, dx)`` when it has one (the FE
                       rod's exact section rotations, solver/model.py), else by x + dx.
-    extrapolate       :func:`minimize_energy` doubles a well-predicted step while the
+    extrapolate       minimize_energy doubles a well-predicted step while the
                       energy keeps falling along it (energy evaluations only).
-    stall_iterations  :func:`newton_solve` gives up ('diverging') after this many
+    stall_iterations  solver.newton.newton_solve gives up ('diverging') after this many
                       iterations in a row that did not halve the residual, while it is
                       > 1e4× the tolerance; 0 never. For a path follower, whose cut step
                       is cheaper than a slow Newton (the path sets 3).

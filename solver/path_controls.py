@@ -16,7 +16,7 @@ __all__ = [
 ]
 
 
-#: Newton's stall limit on the path (solver.newton.NewtonControls.stall_iterations): a cut
+#: Newton's stall limit on the path (solver.nonlinear.NewtonControls.stall_iterations): a cut
 #: step costs less than a Newton that stopped converging
 STALL_ITERATIONS = 3
 
@@ -32,7 +32,8 @@ class PathControls:
                                         iterations (without a cut) makes the next bigger.
     step_cost                           after a slower step, its iterations per unit of
                                         path against the step before decide the next
-                                        (see _next_step); off: the same length again.
+                                        (see step_control._next_step); off: the same length
+                                        again.
     locate_tolerance                    a failing step this short brackets the critical
                                         point: snap instead of cutting further
                                         (raised to min_step if below it).
@@ -48,10 +49,11 @@ class PathControls:
                                         (linearised response to the clamp increment) or
                                         'none' (old free dofs, new clamps).
     jump_tolerance                      largest relative mismatch of energy change and
-                                        reactions' work in a step (see _jumped).
+                                        reactions' work in a step (see
+                                        step_control._jumped).
     release_tolerance                   a snap that releases less than this fraction of
                                         the energy (plus the uncertainty of the work
-                                        over the bracket, see _no_jump) and keeps the
+                                        over the bracket, see snaps._no_jump) and keeps the
                                         perversion count is reported as a regular step
                                         (no event).
     segment_max_steps                   per segment of the path, its largest step
@@ -59,12 +61,14 @@ class PathControls:
                                         everywhere.
     descent_corrector                   when Newton fails on a step from a state with a
                                         soft mode, the energy descent
-                                        (solver.newton.minimize_energy) gets this many
+                                        (solver.descent.minimize_energy) gets this many
                                         iterations from the same predictor before the
-                                        step is cut; 0: cut at once (see _correct).
+                                        step is cut; 0: cut at once (see
+                                        correctors._correct).
     soft_ratio                          a state's lowest mode is soft when
-                                        0 < λ1 < soft_ratio·λ2 (_soft): its steps are
-                                        corrected by the split and the descent first.
+                                        0 < λ1 < soft_ratio·λ2 (correctors._soft): its
+                                        steps are corrected by the split and the
+                                        descent first.
                                         Why 0.05, not 0.01 (before 2026-12-14): past
                                         fig2-z088's absorption (default mesh) λ1/λ2
                                         went 0.021 → 0.003 → 0.011 → 0.053 (λ2 ≈
@@ -79,8 +83,8 @@ class PathControls:
                                         the Kirchhoff rod's (fig3): 5 809 → 4 578, 77
                                         → 67 s; the same events.
     soft_mode_split                     from a state with a soft mode, try the split
-                                        corrector (solver.newton.soft_mode_solve)
-                                        before the descent (see _correct).
+                                        corrector (solver.constrained.soft_mode_solve)
+                                        before the descent (see correctors._correct).
     snap_extrapolate                    a snap's energy descent doubles its
                                         well-predicted steps while the energy falls
                                         (NewtonControls.extrapolate; the path's own

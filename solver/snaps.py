@@ -153,7 +153,7 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     g_after = outcome.result.gradient
     loads_after = model.loads(outcome.x, g_after)
     c = blocks.clamped
-    # trapezoidal, as in _jumped: its error is O(Δ³) where the descent found the same
+    # trapezoidal, as in step_control._jumped: its error is O(Δ³) where the descent found the same
     # branch again, so such a non-snap releases ~nothing; the first-order g_A·Δx_c left
     # O(Δ²) ~ 1e-9·E there (measured on the ci rod's mixed state, Δn ~ 1e-4), above
     # release_tolerance, and each was reported as a 'snap'. For a real snap Δx_c is the

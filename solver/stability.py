@@ -2,10 +2,10 @@
 
 - :func:`linearise` — the tangent of a converged state, split and factorised once, with
   the lowest eigenpairs of H_ff. The same factor serves the stability test (shift-invert
-  Lanczos at σ = 0) and the predictor of the next load step (solver/path.py).
+  Lanczos at σ = 0) and the predictor of the next load step (solver/predictor.py).
 - :func:`snap_to_stable` — leave an unstable state along its critical mode (following
   the constrained minima at growing mode amplitude) and descend the energy
-  (solver.newton.minimize_energy) to a stable equilibrium at the same (n, z).
+  (solver.descent.minimize_energy) to a stable equilibrium at the same (n, z).
 - :func:`classify_event` — 'injection', 'absorption' or 'snap' from the perversion counts.
 
 A state is stable when the lowest eigenvalue of the free-free tangent H_ff is positive
@@ -198,7 +198,7 @@ class SnapOutcome:
 
 #: the relaxation along the critical mode hands over to the descent once the constrained
 #: minimum is this many times further from equilibrium (‖g_f‖ = |μ|·|mode|) than the
-#: solvers resolve (solver.newton.residual_resolution). Why a force and not an energy
+#: solvers resolve (solver.nonlinear.residual_resolution). Why a force and not an energy
 #: drop: next to a bifurcation of the 3D ci rod the critical eigenvalue is ~1e-9 N/mm,
 #: and at a mode amplitude of 0.5 mm (energy drop 1e-8·E) the restoring force was still
 #: below the round-off level of the forces (~1.5e-8 N): the descent accepted that state
@@ -401,7 +401,7 @@ def snap_to_stable(
     1. Along the critical ``mode`` (max-norm 1): follow the minima of E constrained to a
        growing mode amplitude ε = amplitude, 2·amplitude, … ≤ max_amplitude (default
        1000·amplitude) while the energy falls, until the state is clearly out of
-       equilibrium (HANDOVER; solver.newton.constrained_minimum), on the side whose
+       equilibrium (HANDOVER; solver.constrained.constrained_minimum), on the side whose
        first constrained minimum is the lower ('+' on a tie: a symmetric bifurcation).
        Why constrained and not a straight move
        x + ε·mode: on the clamped helix the critical mode is soft (λ ~ 1e-8 N/mm against
@@ -409,7 +409,7 @@ def snap_to_stable(
        the stiff stretching modes at second order — the energy rises as ε⁴ beyond
        ε ~ 1e-5 mm, so no finite perturbation along the straight line lowers it, and a
        small one leaves the state inside the residual tolerance.
-    2. From there, the Levenberg–Marquardt descent (solver.newton.minimize_energy) to an
+    2. From there, the Levenberg–Marquardt descent (solver.descent.minimize_energy) to an
        unconstrained minimum; it only lowers E, so it cannot return to the saddle. A
        model with softer stages (``volumetric_continuation``, FERod's) descends through
        them first (:func:`_descend`), kept only where they end below that start.
