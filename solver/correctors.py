@@ -61,7 +61,8 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     search's 10 halvings cannot shorten enough: Newton stalled at ‖g_f‖ ~ 1e-4 N and
     the steps were cut to 1e-4 (a few thousand steps per turn). The descent bounds that
     step by its trust region. What it finds is a local minimum: the caller's energy
-    balance test (solver.step_control._jumped) and stability test still decide whether it is on the branch.
+    balance test (solver.step_control._jumped) and stability test still decide whether
+    it is on the branch.
     Only from a state with a ``soft`` mode (_soft): elsewhere a failed Newton means a
     step too long, which a cut fixes for less, and the descent is the slower corrector
     (8 steps of the ci rod's (+) branch: 115 iterations descent-first against 59).
