@@ -10,25 +10,25 @@ it is found. One load step from the equilibrium x_A at (n_A, z_A) to (n_B, z_B):
    curvature fitted to the state before on the same segment; 'linear' (default), the
    linearised response H_ff δx_f = −(g_f + H_fc δx_c) to the clamp increment (also
    used by 'quadratic' where there is no state before: the first step of a segment,
-   after a snap). See _predict for the
-   measurement on the FE rod.
+   after a snap). See solver.predictor._predict for the measurement on the FE rod.
 2. Corrector — Newton with line search (solver.newton.newton_solve); from a state with a
-   soft mode, first that mode split off (solver.newton.soft_mode_solve), then the energy
-   descent, then Newton (see _correct).
+   soft mode, first that mode split off (solver.constrained.soft_mode_solve), then the
+   energy descent, then Newton (see solver.correctors._correct).
 3. Stability — the lowest eigenvalues of H_ff at the new state, from the factorisation
    that also serves the next predictor (solver.stability.linearise).
-4. Step control — in the normalised plane (n/n_scale, z/z_scale) = (n/|n0|, z/L):
-   grow by ``growth`` after a step that converged in ≤ ``fast_iterations`` iterations
-   with no cut, cut by ``cut`` when Newton fails or the new state is unstable, land
-   exactly on every waypoint, and raise :class:`PathError` below ``min_step``. A step
-   whose energy change does not match the reactions' work (Newton slid across a fold
-   onto another branch) counts as failed.
+4. Step control (solver.step_control) — in the normalised plane (n/n_scale, z/z_scale)
+   = (n/|n0|, z/L): grow by ``growth`` after a step that converged in ≤
+   ``fast_iterations`` iterations with no cut, cut by ``cut`` when Newton fails or the
+   new state is unstable, land exactly on every waypoint, and raise :class:`PathError`
+   below ``min_step``. A step whose energy change does not match the reactions' work
+   (Newton slid across a fold onto another branch) counts as failed.
 5. Loss of stability — the cuts bisect the step towards the critical point, reporting
    the stable states on the way; once a failing step is ≤ ``locate_tolerance`` the
    critical point lies inside it, and the follower snaps: from the unstable equilibrium
    at B (a bifurcation) or from x_A with the clamps of B (a fold, where no equilibrium is
    left nearby), it descends the energy along the critical mode to a stable state at B
-   (solver.stability.snap_to_stable) and reports it with an event.
+   (solver.stability.snap_to_stable, driven by solver.snaps) and reports it with an
+   event.
 
 Resuming from a record (``start=record``) repeats exactly the arithmetic of the
 uninterrupted run (the tangent at the record is rebuilt the same way, eigen-solvers
@@ -37,6 +37,11 @@ as the model and the linear solver are deterministic — and as long as the reco
 keeps ``x_previous`` and ``arc_previous`` (the quadratic predictor's data; without
 them the first resumed step uses the linear predictor and converges to the same
 equilibrium only within the Newton tolerance).
+
+This module is the driver (:func:`follow_path`, one step with its cuts and snap, the
+records it delivers); its settings are solver.path_controls', and it re-exports
+:class:`PathControls`, :func:`controls_from_case`, :func:`waypoints_from_case` and
+:class:`DescentStore` (solver.snaps) so that callers import the follower from here.
 """
 
 from __future__ import annotations
