@@ -140,3 +140,9 @@ def test_the_python_quick_starts_use_the_api_that_exists(page):
         for call in re.findall(r"helixfem\.run\(([^)]*)\)", block):
             for keyword in re.findall(r"(\w+)=", call):
                 assert keyword in run_parameters, (page.name, keyword)
+
+
+def test_every_benchmark_script_is_on_the_benchmarks_page():
+    page = (DOCS / "benchmarks.md").read_text(encoding="utf-8")
+    for script in sorted((ROOT / "benchmarks").glob("*.py")):
+        assert f"`{script.name}`" in page, script.name
