@@ -39,7 +39,9 @@ tests/test_rod.py checks; 1000 made Newton need 5–17 iterations per step inste
 its convergence region shrinking as the constraint stiffens). Gradient and Hessian are the
 exact chain rule of this energy written out in :mod:`kirchhoff.rod_derivatives`, vectorised
 over all stencils (dense (S, 8) and (S, 8, 8) arrays in the stencil variables, S = N − 1),
-then scattered into the fixed CSR pattern by precomputed sparse maps (one product for the
+and evaluated by its compiled twin :mod:`kirchhoff.rod_kernel` (the same arithmetic one
+stencil at a time: ~15× faster on the paper's rod, equal to rounding), then scattered
+into the fixed CSR pattern by precomputed sparse maps (one product for the
 gradient, one for the upper triangle of the Hessian, which is mirrored: H is exactly
 symmetric). They agree with central differences of the energy to rounding
 (tests/test_rod.py). The last evaluation is cached (as solver/hyperelastic.py's FERod
@@ -56,6 +58,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from kirchhoff import rod_derivatives as rd
+from kirchhoff import rod_kernel as rk
 from solver.model import Chirality, Loads
 
 __all__ = ["KirchhoffRod", "RodStiffness", "build_rod", "write_rod_results"]
@@ -394,18 +397,18 @@ class KirchhoffRod:
         node = np.stack([*t["kb"], t["chi"], *t["p"], *t["q"], t["det"], t["den"]],
                         axis=1)  # rd.NODE_COLUMNS
         lam = self._strain_stiffness * ev["deviation"]  # dE_i/d(κ1, κ2, τ)
-        g_loc, shared = rd.bend_twist_gradient(edge, node, lam)
+        g_loc = rk.bend_twist_gradient(edge, node, lam)
         tangents = edge[:, 0:3]
         g_st = rd.stretch_gradient(tangents, t["length"], self.rest_lengths,
                                    self.stiffness.stretching)
         g_loc[:, 0:3] += g_st[:-1]  # edge j: e0 of node j + 1 (see _build_pattern)
         g_loc[-1, 3:6] += g_st[-1]
         ev["gradient"] = self._grad_map @ g_loc.ravel()
-        ev["shared"] = (shared, lam, tangents)
+        ev["shared"] = (edge, node, lam, tangents)
 
     def _add_hessian(self, ev):
-        shared, lam, t = ev["shared"]
-        h_loc = rd.bend_twist_hessian(shared, lam, self._strain_stiffness)
+        edge, node, lam, t = ev["shared"]
+        h_loc = rk.bend_twist_hessian(edge, node, lam, self._strain_stiffness)
         h_st = rd.stretch_hessian(t, ev["terms"]["length"], self.rest_lengths,
                                   self.stiffness.stretching)
         h_loc[:, 0:3, 0:3] += h_st[:-1]

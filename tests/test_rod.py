@@ -150,6 +150,35 @@ def test_vectorised_derivatives_match_finite_differences_on_deformed_helices():
         assert np.array_equal(h.indices, rod.hessian(rod.natural_state()).indices)
 
 
+def test_compiled_stencil_derivatives_equal_the_vectorised_reference():
+    """kirchhoff/rod_kernel.py (numba, one stencil at a time) against
+    kirchhoff/rod_derivatives.py (numpy, all stencils at once): the same formulas summed
+    in other orders, so equal to rounding — measured 4e-16 of max |·| on the paper's rod;
+    1e-12 leaves a margin of 2 500 and a wrong or missing term is O(1) of itself. On the
+    natural helix, the two deformed helices of _deformed_helices and a state with
+    negative twist angles (every branch of the formulas' signs)."""
+    from kirchhoff import rod_derivatives as rd
+    from kirchhoff import rod_kernel as rk
+
+    rod = _short_helix(epc=12, coils=3.0, stretch_factor=1.0)
+    x0 = rod.natural_state()
+    flipped = x0.copy()
+    flipped[rod._theta] *= -1.0
+    for x in (x0, *_deformed_helices(rod), flipped + 0.03):
+        ev = rod._terms(x)
+        t = ev["terms"]
+        edge = np.stack([*t["t"], *t["a"], *t["b"], t["w"], t["length"], t["cos"],
+                         t["sin"]], axis=1)
+        node = np.stack([*t["kb"], t["chi"], *t["p"], *t["q"], t["det"], t["den"]], axis=1)
+        lam = rod._strain_stiffness * ev["deviation"] + 0.1  # also where λ = 0 would hide
+        g_ref, shared = rd.bend_twist_gradient(edge, node, lam)
+        h_ref = rd.bend_twist_hessian(shared, lam, rod._strain_stiffness)
+        g = rk.bend_twist_gradient(edge, node, lam)
+        h = rk.bend_twist_hessian(edge, node, lam, rod._strain_stiffness)
+        assert np.abs(g - g_ref).max() <= 1e-12 * np.abs(g_ref).max()
+        assert np.abs(h - h_ref).max() <= 1e-12 * np.abs(h_ref).max()
+
+
 def test_one_state_cache_is_consistent():
     """energy/gradient/hessian are cached on the last x: a new x, an x changed in place
     and the returned arrays changed by the caller must not give stale values."""

@@ -1,0 +1,323 @@
+"""The compiled stencil derivatives of the discrete rod: the arithmetic of
+:mod:`kirchhoff.rod_derivatives`, one stencil at a time.
+
+:func:`bend_twist_gradient` and :func:`bend_twist_hessian` return exactly what the
+functions of the same names in kirchhoff/rod_derivatives.py return — ∇_q F (S, 8) and
+∇²_q F (S, 8, 8) of the bending-twisting energies in the stencil variables
+q = (e0, e1, θ0, θ1) — from the same per-edge (N, 13) and per-node (S, 10) arrays
+(rod_derivatives.EDGE_COLUMNS, NODE_COLUMNS); the formulas, their derivation and their
+names are those of that module's docstring, written out per stencil with 3-vectors and
+small matrices instead of stacks of them. That module stays the reference: the two agree
+to rounding (tests/test_rod.py), and the finite-difference tests check the rod through
+this one.
+
+Why: the vectorised chain rule runs ~150 numpy operations on (S, 8, 8)-sized stacks per
+Hessian, and on the paper's rod (685 stencils at 72 elements per coil) its cost was the
+operations' overhead, not their arithmetic: ~5 ms a Hessian and ~2 ms a gradient, the
+largest share of the rod's path following (cProfile of the fig3 protocol: 109 s of
+379 s in the Hessian, 49 s in the gradient). Here the same arithmetic is a few thousand
+flops per stencil in registers (benchmarks/rod_bench.py calls).
+
+Compiled on first use with ``cache=True`` (the machine code is kept in __pycache__ beside
+this file and reused by later processes). No fastmath: the sums are evaluated in the
+order written, so the results do not depend on the compiler's vectorisation choices.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["bend_twist_gradient", "bend_twist_hessian"]
+
+
+@njit(cache=True, nogil=True)
+def _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden):
+    """Fill the stencil's per-edge values (t, a, b (2, 3); w, length, cos, sin (2,)),
+    kb (3,), J_kb (3, 6), ∇χ, ∇D, ∇Q (6,) for stencil s; returns (χ, D, Q, r²)."""
+    for j in range(2):
+        row = edge[s + j]
+        for k in range(3):
+            t[j, k] = row[k]
+            a[j, k] = row[3 + k]
+            b[j, k] = row[6 + k]
+        w[j] = row[9]
+        ln[j] = row[10]
+        cs[j] = row[11]
+        sn[j] = row[12]
+    nd = node[s]
+    kb[0], kb[1], kb[2] = nd[0], nd[1], nd[2]
+    chi = nd[3]
+    det, den = nd[8], nd[9]
+    for k in range(3):
+        dchi[k] = t[1, k]
+        dchi[3 + k] = t[0, k]
+        dden[k] = t[1, k]
+        dden[3 + k] = t[0, k]
+    dden[2] += 1.0
+    dden[5] += 1.0
+    ddet[0], ddet[1], ddet[2] = t[1, 1], -t[1, 0], 0.0
+    ddet[3], ddet[4], ddet[5] = -t[0, 1], t[0, 0], 0.0
+    # J_kb = ([−2[t1]×, 2[t0]×] − kb ∇χᵀ)/χ
+    t0, t1 = t[0], t[1]
+    inv = 1.0 / chi
+    jkb[0, 0], jkb[0, 1], jkb[0, 2] = 0.0, 2.0 * t1[2], -2.0 * t1[1]
+    jkb[1, 0], jkb[1, 1], jkb[1, 2] = -2.0 * t1[2], 0.0, 2.0 * t1[0]
+    jkb[2, 0], jkb[2, 1], jkb[2, 2] = 2.0 * t1[1], -2.0 * t1[0], 0.0
+    jkb[0, 3], jkb[0, 4], jkb[0, 5] = 0.0, -2.0 * t0[2], 2.0 * t0[1]
+    jkb[1, 3], jkb[1, 4], jkb[1, 5] = 2.0 * t0[2], 0.0, -2.0 * t0[0]
+    jkb[2, 3], jkb[2, 4], jkb[2, 5] = -2.0 * t0[1], 2.0 * t0[0], 0.0
+    for r in range(3):
+        for c in range(6):
+            jkb[r, c] = (jkb[r, c] - kb[r] * dchi[c]) * inv
+    r2 = det * det + den * den
+    return chi, det, den, r2
+
+
+@njit(cache=True, nogil=True)
+def _strain_gradients(t, a, b, w, cs, sn, kb, jkb, p, q, kn, g):
+    """∇_u of (κ1, κ2, τ) into g (3, 8) (rod_derivatives._Stencils._strain_gradients);
+    g[2, 0:6] holds ∇φ on entry."""
+    for k in range(2):
+        for j in range(2):
+            if k == 0:
+                rho, sig = -0.5 * sn[j], 0.5 * cs[j]
+            else:
+                rho, sig = -0.5 * cs[j], -0.5 * sn[j]
+            # U_k's share of edge j and ∇_t_j[kb·(ρa + σb)] at fixed kb
+            psi = w[j] * (rho * t[j, 0] + sig * t[j, 1])
+            d0, d1, d2 = w[j] * rho, w[j] * sig, -w[j] * psi
+            for c in range(3):
+                u_c = rho * a[j, c] + sig * b[j, c]
+                for col in range(6):
+                    if j == 0 and c == 0:
+                        g[k, col] = 0.0
+                    g[k, col] += u_c * jkb[c, col]
+            g[k, 3 * j + 0] += -kn[j] * d0 - psi * kb[0]
+            g[k, 3 * j + 1] += -kn[j] * d1 - psi * kb[1]
+            g[k, 3 * j + 2] += -kn[j] * d2 - psi * kb[2]
+            g[k, 6 + j] = rho * q[j] - sig * p[j]
+    for col in range(6):
+        g[2, col] = -2.0 * g[2, col]
+    g[2, 6], g[2, 7] = -1.0, 1.0
+
+
+@njit(cache=True, nogil=True)
+def _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn,
+                      g, lam_s, gu):
+    """∇_u F of one stencil into gu (8,), its strain gradients into g (3, 8)."""
+    # ∇φ = (Q∇D − D∇Q)/(D² + Q²): τ's row of g, written there first
+    for c in range(6):
+        g[2, c] = (den / r2) * ddet[c] - (det / r2) * dden[c]
+    _strain_gradients(t, a, b, w, cs, sn, kb, jkb, p, q, kn, g)
+    for c in range(8):
+        gu[c] = lam_s[0] * g[0, c] + lam_s[1] * g[1, c] + lam_s[2] * g[2, c]
+
+
+@njit(cache=True, nogil=True)
+def _kn(t, kb, kn):
+    for j in range(2):
+        kn[j] = kb[2] + kb[0] * t[j, 0] + kb[1] * t[j, 1] + kb[2] * t[j, 2]
+
+
+@njit(cache=True, nogil=True)
+def bend_twist_gradient(edge, node, lam):
+    """∇_q F (S, 8); edge (N, 13), node (S, 10), lam (S, 3) as in
+    rod_derivatives.bend_twist_gradient."""
+    n = node.shape[0]
+    out = np.empty((n, 8))
+    t, a, b = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
+    w, ln, cs, sn = np.empty(2), np.empty(2), np.empty(2), np.empty(2)
+    kb, jkb = np.empty(3), np.empty((3, 6))
+    dchi, ddet, dden = np.empty(6), np.empty(6), np.empty(6)
+    p, q, kn = np.empty(2), np.empty(2), np.empty(2)
+    g, gu = np.empty((3, 8)), np.empty(8)
+    for s in range(n):
+        chi, det, den, r2 = _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi,
+                                    ddet, dden)
+        p[0], p[1], q[0], q[1] = node[s, 4], node[s, 5], node[s, 6], node[s, 7]
+        _kn(t, kb, kn)
+        _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn,
+                          g, lam[s], gu)
+        _to_q_gradient(t, ln, gu, out[s])
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _to_q_gradient(t, ln, gu, gq):
+    """∇_u → ∇_q through t = e/|e| (rod_derivatives._Stencils.to_q_gradient)."""
+    for j in range(2):
+        tg = t[j, 0] * gu[3 * j] + t[j, 1] * gu[3 * j + 1] + t[j, 2] * gu[3 * j + 2]
+        for c in range(3):
+            gq[3 * j + c] = (gu[3 * j + c] - t[j, c] * tg) / ln[j]
+    gq[6], gq[7] = gu[6], gu[7]
+
+
+@njit(cache=True, nogil=True)
+def bend_twist_hessian(edge, node, lam, stiff):
+    """∇²_q F (S, 8, 8); edge, node, lam as in :func:`bend_twist_gradient`, stiff (S, 3)
+    = h_k (rod_derivatives.bend_twist_hessian)."""
+    n = node.shape[0]
+    out = np.empty((n, 8, 8))
+    t, a, b = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
+    w, ln, cs, sn = np.empty(2), np.empty(2), np.empty(2), np.empty(2)
+    kb, jkb = np.empty(3), np.empty((3, 6))
+    dchi, ddet, dden = np.empty(6), np.empty(6), np.empty(6)
+    p, q, kn = np.empty(2), np.empty(2), np.empty(2)
+    g, gu = np.empty((3, 8)), np.empty(8)
+    hu = np.empty((8, 8))
+    v, df = np.empty(3), np.empty(6)
+    psi, dpsi = np.empty(2), np.empty((2, 3))
+    rho, sig = np.empty(2), np.empty(2)
+    lows, ys = np.empty((14, 6)), np.empty((14, 6))
+    pm = np.empty((2, 3, 3))
+    tmp = np.empty((8, 8))
+    for s in range(n):
+        chi, det, den, r2 = _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi,
+                                    ddet, dden)
+        p[0], p[1], q[0], q[1] = node[s, 4], node[s, 5], node[s, 6], node[s, 7]
+        _kn(t, kb, kn)
+        _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn,
+                          g, lam[s], gu)
+        # Σ_k h_k ∇s_k ∇s_kᵀ
+        h0, h1, h2 = stiff[s, 0], stiff[s, 1], stiff[s, 2]
+        for i in range(8):
+            gi0, gi1, gi2 = h0 * g[0, i], h1 * g[1, i], h2 * g[2, i]
+            for j in range(8):
+                hu[i, j] = gi0 * g[0, j] + gi1 * g[1, j] + gi2 * g[2, j]
+        _weighted_hessian(t, a, b, w, cs, sn, kb, jkb, p, q, dchi, ddet, dden, chi, det,
+                          den, r2, kn, lam[s], hu, v, df, psi, dpsi, rho, sig, lows, ys)
+        _to_q_hessian(t, ln, hu, gu, pm, tmp, out[s])
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _weighted_hessian(t, a, b, w, cs, sn, kb, jkb, p, q, dchi, ddet, dden, chi, det, den,
+                      r2, kn, lam_s, hu, v, df, psi, dpsi, rho, sig, lows, ys):
+    """Add ∇²_u (λ·s) at fixed λ to hu (8, 8) (rod_derivatives._Stencils.weighted_hessian,
+    whose comments name the terms)."""
+    lam1, lam2, lam3 = lam_s[0], lam_s[1], lam_s[2]
+    inv = 1.0 / chi
+    for j in range(2):
+        rho[j] = -0.5 * (lam1 * sn[j] + lam2 * cs[j])
+        sig[j] = 0.5 * (lam1 * cs[j] - lam2 * sn[j])
+    for c in range(3):
+        v[c] = rho[0] * a[0, c] + rho[1] * a[1, c] + sig[0] * b[0, c] + sig[1] * b[1, c]
+    f = v[0] * kb[0] + v[1] * kb[1] + v[2] * kb[2]
+    for j in range(2):
+        psi[j] = w[j] * (rho[j] * t[j, 0] + sig[j] * t[j, 1])
+        dpsi[j, 0], dpsi[j, 1], dpsi[j, 2] = w[j] * rho[j], w[j] * sig[j], -w[j] * psi[j]
+    for c in range(6):
+        df[c] = v[0] * jkb[0, c] + v[1] * jkb[1, c] + v[2] * jkb[2, c]
+    r4 = r2 * r2
+    c66 = (-2.0 * lam3) * (-2.0 * den * det / r4)
+    c67 = (-2.0 * lam3) * ((det * det - den * den) / r4)
+    for c in range(6):
+        lows[0, c] = df[c]
+        lows[1, c] = dchi[c]
+        ys[0, c] = -dchi[c] * inv
+        ys[1, c] = -df[c] * inv
+        lows[6, c] = ddet[c]
+        lows[7, c] = dden[c]
+        ys[6, c] = c66 * ddet[c] + c67 * dden[c]
+        ys[7, c] = c67 * ddet[c] - c66 * dden[c]
+    for j in range(2):
+        r_z = kn[j] * w[j] - kb[2]
+        for c in range(6):
+            # Z_j = r_j (slot j) − ν_j, ν_j = J_kbᵀ n_j, n_j = e_z + t_j
+            nu = t[j, 0] * jkb[0, c] + t[j, 1] * jkb[1, c] + (t[j, 2] + 1.0) * jkb[2, c]
+            lows[2 + j, c] = 0.0
+            ys[2 + j, c] = -nu
+        for k in range(3):
+            lows[2 + j, 3 * j + k] = dpsi[j, k]
+        ys[2 + j, 3 * j + 0] += -kb[0]
+        ys[2 + j, 3 * j + 1] += -kb[1]
+        ys[2 + j, 3 * j + 2] += r_z
+        for c in range(6):
+            lows[4 + j, c] = ys[2 + j, c]
+            ys[4 + j, c] = lows[2 + j, c]
+    for r in range(3):
+        for c in range(6):
+            lows[8 + r, c] = jkb[r, c]
+            ys[11 + r, c] = -jkb[r, c]
+            ys[8 + r, c] = 0.0
+            lows[11 + r, c] = 0.0
+        ys[8 + r, r] = -psi[0]
+        ys[8 + r, 3 + r] = -psi[1]
+        lows[11 + r, r] = psi[0]
+        lows[11 + r, 3 + r] = psi[1]
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for m in range(14):
+                acc += ys[m, i] * lows[m, j]
+            hu[i, j] += acc
+    # the full-rank t0–t1 block: −2[V]×/χ − (f/χ + 2λ3 φ_Q) I − 2λ3 φ_D ∂²D/∂t0∂t1
+    phi_d, phi_q = den / r2, -det / r2
+    diag = f * inv + 2.0 * lam3 * phi_q
+    cross = -2.0 * inv
+    dterm = 2.0 * lam3 * phi_d
+    b01 = ((-diag, cross * -v[2] - dterm, cross * v[1]),
+           (cross * v[2] + dterm, -diag, cross * -v[0]),
+           (cross * -v[1], cross * v[0], -diag))
+    for i in range(3):
+        for j in range(3):
+            hu[i, 3 + j] += b01[i][j]
+            hu[3 + j, i] += b01[i][j]
+    # (t, θ_j): ∇_t (kb·W_j), W_j = −σ_j a_j + ρ_j b_j
+    for j in range(2):
+        rr, ss = -sig[j], rho[j]
+        psi_w = w[j] * (rr * t[j, 0] + ss * t[j, 1])
+        dw0, dw1, dw2 = w[j] * rr, w[j] * ss, -w[j] * psi_w
+        for c in range(6):
+            acc = 0.0
+            for k in range(3):
+                acc += (rr * a[j, k] + ss * b[j, k]) * jkb[k, c]
+            if c // 3 == j:
+                k = c - 3 * j
+                dk = dw0 if k == 0 else (dw1 if k == 1 else dw2)
+                acc += -kn[j] * dk - psi_w * kb[k]
+            hu[6 + j, c] += acc
+            hu[c, 6 + j] += acc
+        # (θ_j, θ_j): −kb·(ρ_j a_j + σ_j b_j)
+        hu[6 + j, 6 + j] -= rho[j] * p[j] + sig[j] * q[j]
+
+
+@njit(cache=True, nogil=True)
+def _to_q_hessian(t, ln, hu, gu, pm, tmp, hq):
+    """∇²_u, ∇_u → ∇²_q: P ∇²_u P + Σ_i g_i ∂²t_i/∂e² (rod_derivatives._Stencils.
+    to_q_hessian), into hq (8, 8)."""
+    for j in range(2):
+        inv = 1.0 / ln[j]
+        for r in range(3):
+            for c in range(3):
+                pm[j, r, c] = ((1.0 if r == c else 0.0) - t[j, r] * t[j, c]) * inv
+    # tmp = hu P (P block diagonal: two 3×3 projections and a 2×2 identity)
+    for i in range(8):
+        for jb in range(2):
+            for c in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += hu[i, 3 * jb + k] * pm[jb, k, c]
+                tmp[i, 3 * jb + c] = acc
+        tmp[i, 6], tmp[i, 7] = hu[i, 6], hu[i, 7]
+    # hq = P tmp
+    for ib in range(2):
+        for r in range(3):
+            for c in range(8):
+                acc = 0.0
+                for k in range(3):
+                    acc += pm[ib, r, k] * tmp[3 * ib + k, c]
+                hq[3 * ib + r, c] = acc
+    for c in range(8):
+        hq[6, c], hq[7, c] = tmp[6, c], tmp[7, c]
+    for j in range(2):
+        gt0, gt1, gt2 = gu[3 * j], gu[3 * j + 1], gu[3 * j + 2]
+        tg = t[j, 0] * gt0 + t[j, 1] * gt1 + t[j, 2] * gt2
+        inv2 = 1.0 / (ln[j] * ln[j])
+        gt = (gt0, gt1, gt2)
+        for r in range(3):
+            for c in range(3):
+                val = (3.0 * tg * t[j, r] * t[j, c] - gt[r] * t[j, c] - t[j, r] * gt[c]
+                       - (tg if r == c else 0.0))
+                hq[3 * j + r, 3 * j + c] += val * inv2
