@@ -69,16 +69,39 @@ def half_bandwidths(a: sp.csr_matrix) -> tuple[int, int]:
 
 def _banded(a: sp.csr_matrix, kl: int, ku: int) -> Factor:
     """LU with partial pivoting of a banded matrix (LAPACK dgbtrf/dgbtrs)."""
-    n = a.shape[0]
     if not a.has_canonical_format:  # duplicates would be overwritten, not summed
         a = a.copy()
         a.sum_duplicates()
-    coo = a.tocoo()
+    return _banded_lu(a.data, _BandLayout.of(a, kl, ku))
+
+
+@dataclass(frozen=True)
+class _BandLayout:
+    """Where a canonical CSR pattern's entries go in LAPACK's band storage: the matrix
+    (2kl + ku + 1, n), entry (i, j) at row kl + ku + i − j, column j (``flat``: those
+    positions in the flattened array, in the order of the CSR data)."""
+
+    kl: int
+    ku: int
+    n: int
+    flat: np.ndarray
+
+    @classmethod
+    def of(cls, a: sp.csr_matrix, kl: int, ku: int) -> _BandLayout:
+        n = a.shape[0]
+        rows = _row_of_entries(a)
+        flat = (kl + ku + rows - a.indices) * n + a.indices
+        return cls(kl, ku, n, flat)
+
+
+def _banded_lu(data: np.ndarray, layout: _BandLayout) -> Factor:
+    """dgbtrf of the matrix whose CSR data are ``data`` on the pattern of ``layout``
+    (plain assignment: no duplicates; 0.46 ms against 1.1 ms for np.add.at on the
+    9.5-coil rod at 72 elements per coil, 2 743 dofs, of a 2.4 ms factorisation)."""
+    kl, ku, n = layout.kl, layout.ku, layout.n
     ab = np.zeros((2 * kl + ku + 1, n))
-    # plain assignment (no duplicates left): 0.46 ms against 1.1 ms for np.add.at on the
-    # 9.5-coil rod at 72 elements per coil (2 743 dofs), of a 2.4 ms factorisation
-    ab[kl + ku + coo.row - coo.col, coo.col] = coo.data
-    lu, piv, info = lapack.dgbtrf(ab, kl, ku)
+    ab.ravel()[layout.flat] = data
+    lu, piv, info = lapack.dgbtrf(ab, kl, ku, overwrite_ab=1)
     if info > 0:
         raise RuntimeError("Factor is exactly singular")
     if info < 0:
@@ -90,7 +113,7 @@ def _banded(a: sp.csr_matrix, kl: int, ku: int) -> Factor:
             raise ValueError(f"dgbtrs: illegal argument {-info_s}")
         return x
 
-    return Factor("banded", solve, a.shape)
+    return Factor("banded", solve, (n, n))
 
 
 def _superlu(a: sp.csr_matrix) -> Factor:
@@ -140,9 +163,12 @@ def factorize(matrix: sp.spmatrix, method: str | DirectSolver = "auto") -> Facto
 
 def _banded_if_narrow(a: sp.csr_matrix) -> Factor | None:
     kl, ku = half_bandwidths(a)
-    if max(kl, ku) <= BANDED_LIMIT and a.shape[0] > 4 * (kl + ku + 1):
-        return _banded(a, kl, ku)
-    return None
+    return _banded(a, kl, ku) if _narrow(a, kl, ku) else None
+
+
+def _narrow(a: sp.csr_matrix, kl: int, ku: int) -> bool:
+    """Is the banded LU the one for ``a`` (half-bandwidths kl, ku; BANDED_LIMIT)?"""
+    return max(kl, ku) <= BANDED_LIMIT and a.shape[0] > 4 * (kl + ku + 1)
 
 
 class DirectSolver:
@@ -179,6 +205,11 @@ class DirectSolver:
         # measured again (0.14 s a factorisation of the 78 k-dof tangent, 15.6 s of the
         # 99 s of factorisations in the cProfile of newton.bordered_matrix's docstring)
         self._wide: list[tuple[np.ndarray, np.ndarray]] = []
+        # the last banded pattern and its band layout: a path's tangents keep one
+        # pattern, whose bandwidth and layout need not be measured per factorisation
+        # (the Kirchhoff rod's 7 000 banded LUs of the fig3 protocol: 6.5 s of cProfile
+        # time measuring bandwidths, 3 s checking canonical formats)
+        self._band: tuple[np.ndarray, np.ndarray, _BandLayout] | None = None
         if method == "pardiso" or (method == "auto" and pardiso_available()):
             self._pardiso = PardisoLDLT()
 
@@ -191,10 +222,19 @@ class DirectSolver:
 
     def _factorize(self, matrix: sp.spmatrix) -> Factor:
         a = sp.csr_matrix(matrix)
+        if self.method == "auto" and self._band is not None and _same_pattern(
+                a, *self._band[:2]):
+            # a pattern equal to a canonical one is canonical
+            return _banded_lu(a.data, self._band[2])
         if self.method == "auto" and not self._known_wide(a):
-            banded = _banded_if_narrow(a)
-            if banded is not None:
-                return banded
+            kl, ku = half_bandwidths(a)
+            if _narrow(a, kl, ku):
+                if not a.has_canonical_format:  # duplicates would be overwritten
+                    a = a.copy()
+                    a.sum_duplicates()
+                layout = _BandLayout.of(a, kl, ku)
+                self._band = (a.indptr.copy(), a.indices.copy(), layout)
+                return _banded_lu(a.data, layout)
             self._wide = [*self._wide[-1:], (a.indptr.copy(), a.indices.copy())]
         if self._pardiso is not None:
             factor = self._pardiso.factorize(a)
@@ -205,9 +245,7 @@ class DirectSolver:
 
     def _known_wide(self, a: sp.csr_matrix) -> bool:
         """Is ``a``'s pattern one of the last two found too wide for the banded LU?"""
-        return any(p.shape == a.indptr.shape and i.shape == a.indices.shape
-                   and np.array_equal(p, a.indptr) and np.array_equal(i, a.indices)
-                   for p, i in self._wide)
+        return any(_same_pattern(a, p, i) for p, i in self._wide)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -216,6 +254,11 @@ class DirectSolver:
         if self._pardiso is None:
             return {}
         return {**self._pardiso.counts, "fallbacks": self.fallbacks}
+
+
+def _same_pattern(a: sp.csr_matrix, indptr: np.ndarray, indices: np.ndarray) -> bool:
+    return (indptr.shape == a.indptr.shape and indices.shape == a.indices.shape
+            and np.array_equal(indptr, a.indptr) and np.array_equal(indices, a.indices))
 
 
 def as_direct_solver(method: str | DirectSolver) -> DirectSolver:

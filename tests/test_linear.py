@@ -199,3 +199,43 @@ def test_the_direct_solver_measures_a_wide_patterns_bandwidth_once(monkeypatch):
     other = (wide + sp.random(200, 200, density=0.01, random_state=4) * 0.1).tocsr()
     solver.factorize(other + other.T)
     assert len(calls) == 3
+
+
+def test_the_direct_solver_keeps_a_banded_patterns_layout(monkeypatch):
+    """'auto' keeps the band layout of the last banded pattern (the Kirchhoff rod's
+    tangents, one pattern along a whole path): a matrix of that pattern with other
+    numbers is factorised without measuring its bandwidth again and solves exactly as a
+    fresh factorisation does (the same band storage, the same dgbtrf: equal bit for
+    bit); a matrix of another banded pattern is measured and laid out anew; a singular
+    one raises as before."""
+    import solver.linear as linear
+
+    a = _banded_matrix()
+    b = np.random.default_rng(5).standard_normal(300)
+    fresh = {scale: linear.factorize(a * scale).solve(b) for scale in (1.0, 2.0, 3.0)}
+    calls = []
+    measure = linear.half_bandwidths
+
+    def counting(a):
+        calls.append(a.shape)
+        return measure(a)
+
+    monkeypatch.setattr(linear, "half_bandwidths", counting)
+    solver = linear.DirectSolver("auto")
+    for scale, x in fresh.items():
+        factor = solver.factorize(a * scale)
+        assert factor.method == "banded" and np.array_equal(factor.solve(b), x)
+    assert len(calls) == 1
+    other = _banded_matrix(kl=2, ku=2, seed=3)  # another pattern, same shape
+    x = solver.factorize(other).solve(b)
+    assert len(calls) == 2 and np.abs(other @ x - b).max() < 1e-12
+    singular = a.tolil()
+    singular[:, 7] = 0.0
+    singular = singular.tocsr()
+    singular.eliminate_zeros()
+    with pytest.raises(RuntimeError, match="singular"):
+        solver.factorize(singular)
+    zeroed = a.copy()  # a's pattern with a zero column: stored zeros, same layout
+    zeroed.data[zeroed.indices == 7] = 0.0
+    with pytest.raises(RuntimeError, match="singular"):
+        solver.factorize(zeroed)
