@@ -73,20 +73,28 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Replace ``path`` by ``data`` so that readers see the old or the new file, never a mix."""
+def atomic_write_bytes(path: str | Path, data: bytes, durable: bool = True) -> None:
+    """Replace ``path`` by ``data`` so that readers see the old or the new file, never a mix.
+
+    durable: fsync the file and its folder, so that the new file survives a crash of the
+    machine too. Without (files a rerun recomputes in seconds, such as the Kirchhoff
+    rod's), a kill of the process still leaves the old or the new file — the rename is
+    atomic and the written data outlive the process — and the two fsyncs, ~6 ms on the
+    loaded machine, are saved."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     with open(tmp, "wb") as fh:
         fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
+        if durable:
+            fh.flush()
+            os.fsync(fh.fileno())
     os.replace(tmp, path)
-    _fsync_dir(path.parent)
+    if durable:
+        _fsync_dir(path.parent)
 
 
-def atomic_write_text(path: str | Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(path: str | Path, text: str, durable: bool = True) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"), durable)
 
 
 # ---------------------------------------------------------------------------- history.csv
@@ -106,7 +114,8 @@ def format_value(value) -> str:
 
 
 class HistoryFile:
-    """Append-only CSV of converged states with a fixed header; each row hits the disk.
+    """Append-only CSV of converged states with a fixed header; each row hits the disk
+    (fsynced; with ``durable=False`` written and flushed only, see atomic_write_bytes).
 
     Appending to a file written before a column was added (its header is the current
     columns with some left out, in the same order) first rewrites it, atomically, with
@@ -114,9 +123,11 @@ class HistoryFile:
     resumes; any other header is refused.
     """
 
-    def __init__(self, path: str | Path, columns=HISTORY_COLUMNS, append: bool = False):
+    def __init__(self, path: str | Path, columns=HISTORY_COLUMNS, append: bool = False,
+                 durable: bool = True):
         self.path = Path(path)
         self.columns = tuple(columns)
+        self.durable = durable
         if append and self.path.exists():
             text = complete_lines(self.path.read_text(encoding="utf-8"))
             header = tuple(text.split("\n", 1)[0].split(","))
@@ -126,7 +137,7 @@ class HistoryFile:
                                      f"{self.columns}")
                 self._upgrade(text)
         else:
-            atomic_write_text(self.path, ",".join(self.columns) + "\n")
+            atomic_write_text(self.path, ",".join(self.columns) + "\n", durable)
 
     def _upgrade(self, text: str) -> None:
         # the cells are copied as text, so the old rows stay bit-exact
@@ -141,8 +152,9 @@ class HistoryFile:
         line = ",".join(format_value(row.get(c)) for c in self.columns) + "\n"
         with open(self.path, "a", encoding="utf-8") as fh:
             fh.write(line)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if self.durable:
+                fh.flush()
+                os.fsync(fh.fileno())
 
 
 def _older_header(header: tuple, columns: tuple) -> bool:
@@ -194,8 +206,9 @@ def read_checkpoint(path: str | Path) -> dict:
 # ---------------------------------------------------------------------------- ParaView PVD
 
 
-def write_pvd(path: str | Path, frames: list[tuple[float, str]]) -> None:
-    """ParaView collection: ``frames`` = [(time, file name relative to the pvd), ...]."""
+def write_pvd(path: str | Path, frames: list[tuple[float, str]], durable: bool = True) -> None:
+    """ParaView collection: ``frames`` = [(time, file name relative to the pvd), ...];
+    ``durable`` as in atomic_write_bytes."""
     rows = "\n".join(
         f'    <DataSet timestep="{t!r}" group="" part="0" file={quoteattr(f)}/>' for t, f in frames
     )
@@ -207,7 +220,7 @@ def write_pvd(path: str | Path, frames: list[tuple[float, str]]) -> None:
         "  </Collection>\n"
         "</VTKFile>\n"
     )
-    atomic_write_text(path, text)
+    atomic_write_text(path, text, durable)
 
 
 def read_pvd(path: str | Path) -> list[tuple[float, str]]:

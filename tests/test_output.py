@@ -92,6 +92,31 @@ def test_pvd_round_trip(tmp_path):
     assert read_pvd(tmp_path / "solution.pvd") == frames
 
 
+def test_files_not_durable_skip_the_fsyncs_and_are_whole(tmp_path, monkeypatch):
+    """durable=False (the Kirchhoff rod's files): the same contents, replaced or
+    appended whole, without an fsync; the default fsyncs every write."""
+    import os
+
+    import solver.output as out
+
+    synced = []
+    real = os.fsync
+    monkeypatch.setattr(out.os, "fsync", lambda fd: (synced.append(fd), real(fd)))
+    frames = [(0.0, "rod_00000.vtp"), (1.0, "rod_00001.vtp")]
+    h = HistoryFile(tmp_path / "rod.csv", ("step", "n"), durable=False)
+    h.append({"step": 0, "n": 1 / 3})
+    write_pvd(tmp_path / "rod.pvd", frames, durable=False)
+    atomic_write_text(tmp_path / "a.txt", "text\n", durable=False)
+    assert synced == []
+    assert [float(r["n"]) for r in read_history(tmp_path / "rod.csv")] == [1 / 3]
+    assert read_pvd(tmp_path / "rod.pvd") == frames
+    assert (tmp_path / "a.txt").read_text() == "text\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "rod.csv", "rod.pvd"]
+    HistoryFile(tmp_path / "history.csv", ("step", "n")).append({"step": 0, "n": 0.5})
+    write_pvd(tmp_path / "solution.pvd", frames)
+    assert len(synced) >= 3  # header, row, pvd (and their folder)
+
+
 def test_format_value():
     assert format_value(None) == "" and format_value(float("nan")) == ""
     assert format_value(True) == "1" and format_value(np.int64(3)) == "3"
