@@ -22,6 +22,7 @@ as each stable state is found (so an interrupted run keeps what it computed):
 
 from __future__ import annotations
 
+import base64
 from collections.abc import Callable
 from pathlib import Path
 
@@ -57,17 +58,22 @@ def rod_state_label(chirality) -> str:
 
 def polyline_vtp(points: np.ndarray, point_data: dict[str, np.ndarray],
                  field_data: dict[str, float] | None = None) -> str:
-    """A VTK PolyData XML file (ASCII) with one polyline through ``points`` (m, 3), and
-    ``field_data`` (one value each: the state's n, z, loads…, as in the FE frames)."""
+    """A VTK PolyData XML file with one polyline through ``points`` (m, 3), and
+    ``field_data`` (one value each: the state's n, z, loads…, as in the FE frames).
+
+    The arrays are inline binary (base64 of a UInt32 byte count and the little-endian
+    values, VTK's uncompressed layout): exact doubles, and 0.2 ms a frame of the paper's
+    rod where formatting them as ASCII took 2.6 ms (1.5 s of a protocol's 570 frames);
+    the field data stay ASCII, readable in the file."""
     m = points.shape[0]
 
     def array(name, values):
         values = np.asarray(values)
         kind = "Int32" if np.issubdtype(values.dtype, np.integer) else "Float64"
-        text = " ".join(repr(float(v)) if kind == "Float64" else str(int(v)) for v in values)
-        return f'        <DataArray type="{kind}" Name="{name}" format="ascii">{text}</DataArray>\n'
+        return (f'        <DataArray type="{kind}" Name="{name}" format="binary">'
+                f"{_binary(values, kind)}</DataArray>\n")
 
-    coords = " ".join(repr(float(v)) for v in points.ravel())
+    coords = _binary(points, "Float64")
     data = "".join(array(k, v) for k, v in point_data.items())
     fields = "".join(
         f'      <DataArray type="Float64" Name="{k}" NumberOfTuples="1" format="ascii">'
@@ -75,27 +81,38 @@ def polyline_vtp(points: np.ndarray, point_data: dict[str, np.ndarray],
     field_block = f"    <FieldData>\n{fields}    </FieldData>\n" if fields else ""
     return (
         '<?xml version="1.0"?>\n'
-        '<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">\n'
+        '<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian" '
+        'header_type="UInt32">\n'
         "  <PolyData>\n"
         f"{field_block}"
         f'    <Piece NumberOfPoints="{m}" NumberOfVerts="0" NumberOfLines="1" '
         'NumberOfStrips="0" NumberOfPolys="0">\n'
         '      <Points>\n'
-        f'        <DataArray type="Float64" NumberOfComponents="3" format="ascii">{coords}'
+        f'        <DataArray type="Float64" NumberOfComponents="3" format="binary">{coords}'
         "</DataArray>\n"
         "      </Points>\n"
         '      <PointData Scalars="handedness">\n'
         f"{data}"
         "      </PointData>\n"
         "      <Lines>\n"
-        '        <DataArray type="Int32" Name="connectivity" format="ascii">'
-        f"{' '.join(str(i) for i in range(m))}</DataArray>\n"
+        '        <DataArray type="Int32" Name="connectivity" format="binary">'
+        f"{_binary(np.arange(m), 'Int32')}</DataArray>\n"
         f'        <DataArray type="Int32" Name="offsets" format="ascii">{m}</DataArray>\n'
         "      </Lines>\n"
         "    </Piece>\n"
         "  </PolyData>\n"
         "</VTKFile>\n"
     )
+
+
+_VTK_TYPES = {"Float64": "<f8", "Int32": "<i4"}
+
+
+def _binary(values: np.ndarray, kind: str) -> str:
+    """One inline binary DataArray's text: base64 of the byte count (UInt32) followed
+    by the values (``kind`` 'Float64' or 'Int32', little-endian)."""
+    raw = np.ascontiguousarray(values, dtype=_VTK_TYPES[kind]).tobytes()
+    return base64.b64encode(np.uint32(len(raw)).tobytes() + raw).decode("ascii")
 
 
 def _handedness_at(rod: KirchhoffRod, chirality) -> np.ndarray:
@@ -130,7 +147,10 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
                               max_iterations=case.solver.max_iterations,
                               descent_iterations=case.solver.snap_iterations))
     csv_path, pvd_path = results / "rod.csv", results / "rod.pvd"
-    history = HistoryFile(csv_path, ROD_COLUMNS)
+    # not fsynced (solver.output.atomic_write_bytes): a kill leaves whole files all the
+    # same, and the rod is rerun in seconds after a crash of the machine; the fsyncs,
+    # five a state, took 18 s of the fig3 protocol's 379 s under cProfile (loaded)
+    history = HistoryFile(csv_path, ROD_COLUMNS, durable=False)
     frames: list[tuple[float, str]] = []
     every = case.output.vtu_every
     radius = 0.5 * case.geometry.thickness
@@ -156,15 +176,16 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
         ))
         if every and (rec.step % every == 0 or rec.event):
             name = f"rod_{rec.step:05d}.vtp"
-            atomic_write_text(results / name, polyline_vtp(points, {
+            text = polyline_vtp(points, {
                 "radius": np.full(points.shape[0], radius),
                 "handedness": _handedness_at(rod, chi),
                 "arclength": rod.s,
             }, {"n": rec.n, "z": rec.z, "torque": rec.loads.torque,
                 "tension": rec.loads.tension, "energy": rec.energy, "alpha": chi.alpha,
-                "step": rec.step}))
+                "step": rec.step})
+            atomic_write_text(results / name, text, durable=False)
             frames.append((float(rec.step), name))
-            write_pvd(pvd_path, frames)
+            write_pvd(pvd_path, frames, durable=False)
         if on_progress is not None:
             on_progress(rec)
 
@@ -174,8 +195,8 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
                     keep_states=False)
     except PathError:
         if not frames:
-            write_pvd(pvd_path, frames)
+            write_pvd(pvd_path, frames, durable=False)
         raise
     if not frames:
-        write_pvd(pvd_path, frames)
+        write_pvd(pvd_path, frames, durable=False)
     return [csv_path, pvd_path]

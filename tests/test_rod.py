@@ -382,6 +382,20 @@ def test_write_rod_results_with_the_shared_follower(tmp_path):
     for key in ("n", "z", "torque", "tension", "energy", "alpha"):
         assert fields[key] == pytest.approx(float(row[key]), rel=1e-12, abs=1e-15)
     assert fields["step"] == step
+    # the binary arrays read back exactly: the arclength stations, the polyline through
+    # all points, a radius of d/2, handedness in {−1, 0, 1}
+    rod = KirchhoffRod.from_case(case)
+    polydata = reader.GetOutput()
+    arrays = polydata.GetPointData()
+    assert np.array_equal(vtk_to_numpy(arrays.GetArray("arclength")), rod.s)
+    assert np.all(vtk_to_numpy(arrays.GetArray("radius")) == 0.5 * case.geometry.thickness)
+    assert set(vtk_to_numpy(arrays.GetArray("handedness")).tolist()) <= {-1, 0, 1}
+    assert np.array_equal(vtk_to_numpy(polydata.GetLines().GetConnectivityArray()),
+                          np.arange(rod.s.size))
+    points = vtk_to_numpy(polydata.GetPoints().GetData())
+    assert points.shape == (rod.s.size, 3) and np.all(np.isfinite(points))
+    # the centerline's clamped ends: the bottom one where the natural helix has it
+    np.testing.assert_allclose(points[0], rod.centerline(rod.natural_state())[0], atol=1e-12)
 
 
 def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
