@@ -30,14 +30,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 __all__ = ["ContactPair", "contact_gap", "default_exclusion", "self_contact"]
-
-# rows of the distance matrix per block in contact_gap: bounds memory to ~8 MB per block
-# for a 2000-point centerline
-_ROWS = 512
-
 
 @dataclass(frozen=True)
 class ContactPair:
@@ -108,33 +104,39 @@ def contact_gap(centerline: np.ndarray, s: np.ndarray, thickness: float,
     rod (module docstring), minus d. NaN when there is no such pair (a straight or
     nearly straight rod: no two stretches approach each other).
 
-    Cost: the m × m squared distances, in blocks of rows (m = 685 on the Kirchhoff rod at
-    72 elements per coil: 14–16 ms against 79 ms as norms of the differences, best of
-    20, measured side by side at load 3).
+    Cost: the m × m squared distances, row by row in compiled code (:func:`_closest`):
+    1.2 ms for m = 686 (the Kirchhoff rod at 72 elements per coil, which records the gap
+    at each of its ~570 states) against 11–45 ms for numpy's blocks of rows (best of
+    30, side by side, loaded machine).
     """
-    c = np.asarray(centerline, dtype=float)
-    s = np.asarray(s, dtype=float)
+    c = np.ascontiguousarray(centerline, dtype=float)
+    s = np.ascontiguousarray(s, dtype=float)
     if exclude is None:
         exclude = default_exclusion(thickness)
-    m = c.shape[0]
-    # squared distances from |a|² + |b|² − 2a·b (one matmul per block, see Cost), about
-    # the centroid, so that the cancellation error stays ~1e-16·(rod size)², far below
-    # any gap of interest
-    c = c - c.mean(axis=0) if m else c
-    sq = np.einsum("ij,ij->i", c, c)
-    closest_any, closest_local = math.inf, math.inf
-    for start in range(0, m, _ROWS):
-        rows = slice(start, min(start + _ROWS, m))
-        d = np.maximum(sq[rows, None] + sq[None, :] - 2.0 * (c[rows] @ c.T), 0.0)  # (r, m)
-        far = np.abs(s[rows, None] - s[None, :]) > exclude
-        if far.any():
-            closest_any = min(closest_any, float(d[far].min()))
-        # a local minimum in j; beyond the ends counts as infinitely far, so a stretch
-        # whose closest point to row i is an end of the rod still has its minimum
-        pad = np.pad(d, ((0, 0), (1, 1)), constant_values=np.inf)
-        local = (d <= pad[:, :-2]) & (d <= pad[:, 2:]) & far
-        if local.any():
-            closest_local = min(closest_local, float(d[local].min()))
+    closest_any, closest_local = _closest(c, s, float(exclude))
     closest_any, closest_local = math.sqrt(closest_any), math.sqrt(closest_local)
     closest = closest_any if closest_any < thickness else closest_local
     return closest - float(thickness) if math.isfinite(closest) else math.nan
+
+
+@njit(cache=True, nogil=True)
+def _closest(c, s, exclude):
+    """(smallest squared distance over the pairs |s_i − s_j| > exclude, smallest over
+    those that are also a local minimum in j), mm²; inf where there is none. Beyond the
+    ends counts as infinitely far, so a stretch whose closest point to i is an end of
+    the rod still has its minimum."""
+    m = c.shape[0]
+    closest_any, closest_local = np.inf, np.inf
+    row = np.empty(m)
+    for i in range(m):
+        for j in range(m):
+            dx, dy, dz = c[i, 0] - c[j, 0], c[i, 1] - c[j, 1], c[i, 2] - c[j, 2]
+            row[j] = dx * dx + dy * dy + dz * dz
+        for j in range(m):
+            if abs(s[i] - s[j]) > exclude:
+                d = row[j]
+                closest_any = min(closest_any, d)
+                if (d < closest_local and (j == 0 or d <= row[j - 1])
+                        and (j == m - 1 or d <= row[j + 1])):
+                    closest_local = d
+    return closest_any, closest_local

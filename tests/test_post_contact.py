@@ -122,3 +122,34 @@ def test_fe_history_gap_on_the_natural_mesh():
     gap = centerline_gap(rod_mesh, section_stations(rod_mesh), rod_mesh.points,
                          case.geometry.thickness)
     assert gap == pytest.approx(_closest_approach_of_adjacent_coils(3.9, 4.7) - 1.7, abs=0.05)
+
+
+def _gap_by_definition(pts, s, thickness, exclude):
+    """contact_gap's definition evaluated literally: all pairs, as norms of differences."""
+    d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
+    far = np.abs(s[:, None] - s[None, :]) > exclude
+    pad = np.pad(d, ((0, 0), (1, 1)), constant_values=np.inf)
+    local = far & (d <= pad[:, :-2]) & (d <= pad[:, 2:])
+    closest_any = d[far].min() if far.any() else math.inf
+    closest = closest_any if closest_any < thickness else (
+        d[local].min() if local.any() else math.inf)
+    return closest - thickness if math.isfinite(closest) else math.nan
+
+
+def test_compiled_gap_equals_its_definition_on_curves_in_and_out_of_contact():
+    """contact_gap (compiled, row by row) against the definition over all pairs in numpy:
+    helices in contact, clear, far apart, a perturbed perversion-like curve and a nearly
+    straight one (NaN). Equal to the rounding of the distances (1e-12 mm: the two sum
+    the squares in other orders and the definition takes the norm before comparing)."""
+    rng = np.random.default_rng(11)
+    curves = [_helix(3.9, pitch, 4.0, m=500) for pitch in (1.0, 1.8, 4.7, 9.0)]
+    pts, s = _helix(3.9, 6.0, 4.0, m=500)
+    pts = np.column_stack([pts[:, 0], pts[:, 1] * np.tanh(4 * (s / s[-1] - 0.5)), pts[:, 2]])
+    curves.append((pts + 0.05 * rng.standard_normal(pts.shape), s))
+    z = np.linspace(0, 200, 500)
+    curves.append((np.column_stack([0.01 * np.sin(z), np.zeros_like(z), z]), z))
+    for pts, s in curves:
+        expected = _gap_by_definition(pts, s, 1.7, 3.4)
+        gap = contact_gap(pts, s, 1.7)
+        assert (math.isnan(gap) and math.isnan(expected)) or abs(gap - expected) <= 1e-12
+    assert math.isnan(contact_gap(np.zeros((0, 3)), np.zeros(0), 1.7))
