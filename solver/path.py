@@ -148,6 +148,15 @@ class PathControls:
                                         steps overshot the valleys of a snap and the
                                         trust region shrank after each (measured by
                                         benchmarks/snap_descent.py, README).
+    locate_phase_changes                a converged, stable step across which the number of
+                                        perversions (model.chirality) changes is cut
+                                        like a failed one until it is no longer than
+                                        locate_tolerance: the continuous injections and
+                                        absorptions are then located as the snaps are,
+                                        not left to the step size. Off by default (the
+                                        FE rod); the Kirchhoff rod turns it on
+                                        (kirchhoff/rod_output.py), whose steps grew to
+                                        0.03–0.1 turn where its absorption lies.
     newton                              nonlinear solver settings.
     """
 
@@ -172,6 +181,7 @@ class PathControls:
     soft_ratio: float = 5e-2
     soft_mode_split: bool = True
     snap_extrapolate: bool = False
+    locate_phase_changes: bool = False
     newton: NewtonControls = field(
         default_factory=lambda: NewtonControls(stall_iterations=STALL_ITERATIONS))
 
@@ -419,6 +429,7 @@ class _State:
     # Newton iterations (NaN, 0 otherwise), what _next_step compares the next one with
     last_step: float = math.nan
     last_iterations: int = 0
+    perversions: int | None = None  # len(model.chirality(x).perversions), when asked
 
 
 class _Segments:
@@ -646,7 +657,8 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
             failure = "jump"
         elif res.converged:
             lin_new = lin_at(res.x)
-            if not stability or lin_new.stable:
+            crossed = _phase_change_inside(model, state, res.x, step_len, locate, controls)
+            if (not stability or lin_new.stable) and not crossed:
                 same = state.stage == stage and state.arc < arc_new
                 # the converged try's iterations, the record's: a resume rebuilds
                 # last_iterations from the record, so the rule sees the same numbers
@@ -660,7 +672,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                              res.iterations if regular else 0)
                 deliver(_record(model, new, res.iterations, step_len, cuts, "", None))
                 return new
-            failure = "unstable"
+            failure = "unstable" if stability and not lin_new.stable else "phase"
         if (stability and failure == "newton" and soft and step_len <= locate
                 and predicting.predictor == "quadratic" and state.x_previous is not None):
             # before a snap from a soft state, the same step once more from the linear
@@ -700,6 +712,23 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                 f"below min_step = {controls.min_step:.3g}; the last converged state "
                 f"(step {state.step}) is n = {state.n:.8g}, z = {state.z:.8g} mm",
                 n_new, z_new, stage, result)
+
+
+def _perversions(model, x: np.ndarray) -> int:
+    return len(model.chirality(x).perversions)
+
+
+def _phase_change_inside(model, state: _State, x_new: np.ndarray, step_len: float,
+                         locate: float, controls: PathControls) -> bool:
+    """With ``controls.locate_phase_changes``: does the number of perversions change
+    between state and x_new across a step longer than the located bracket (and still
+    cuttable above min_step)? Then the step is cut as towards a critical point."""
+    if not controls.locate_phase_changes or step_len <= locate \
+            or step_len * controls.cut < controls.min_step:
+        return False
+    if state.perversions is None:
+        state.perversions = _perversions(model, state.x)
+    return _perversions(model, x_new) != state.perversions
 
 
 def _next_step(state: _State, step_len: float, iterations: int, cuts: int, same: bool,
