@@ -55,6 +55,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 
 from kirchhoff import rod_derivatives as rd
@@ -62,6 +63,10 @@ from kirchhoff import rod_kernel as rk
 from solver.model import Chirality, Loads
 
 __all__ = ["KirchhoffRod", "RodStiffness", "build_rod", "write_rod_results"]
+
+#: Gauss–Newton steps of KirchhoffRod.retract's return to the linearised edge lengths:
+#: the lengths' error after x + dx is O(|de|²) and each step squares it
+RETRACT_STEPS = 2
 
 
 # ---------------------------------------------------------------------------- vector algebra
@@ -495,6 +500,49 @@ class KirchhoffRod:
         coil = self.length / max(abs(self.geometry.coils), 1.0)
         return clamped_rod_chirality(self.s, self.centerline(x), self.geometry.chirality,
                                      self.length, coil)
+
+    # -- the solvers' update (optional ClampedModel extension, solver/model.py)
+    def retract(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """x moved by the increment dx, the edges' lengths kept at their linearised
+        values: x + dx, then the smallest move of the free nodes (Gauss–Newton steps,
+        RETRACT_STEPS of them) that makes |e_j| = |e_j| + t_j·de_j again for every edge
+        with a free node. The clamped dofs get x + dx exactly (the solvers pass dx = 0
+        there), the twist angles x + dx.
+
+        Why: a step that turns an edge by δ lengthens it by |e|δ²/2 at second order, and
+        the stretching stiffness K/l ~ 3·10³ N/mm (the inextensibility penalty) returns
+        that as the next iterate's residual, so Newton zig-zagged between 1e-3 and
+        1e-4 N for 5–10 iterations a step on fig3's plateau, and failed on steps of
+        0.06 turn. Kept to the linearised lengths, the same steps converge in 4–6
+        iterations (benchmarks/rod_bench.py retract). The move is −Jᵀ(JJᵀ)⁻¹c with J
+        the lengths' Jacobian over the free nodes: JJᵀ is tridiagonal (neighbouring
+        edges share a node), one LAPACK dptsv per step; the move is O(|de|²), so the
+        update agrees with x + dx to first order and Newton stays quadratic."""
+        x = np.asarray(x, dtype=float)
+        y = x + dx
+        p_old, p = x[self._pos], y[self._pos]
+        e_old = np.diff(p_old, axis=0)[1:-1]  # edges 1 … N−2: at least one free node
+        length = np.sqrt(_dot(e_old.T, e_old.T))
+        t_old = e_old / length[:, None]
+        target = length + np.einsum("ij,ij->i", t_old, np.diff(p, axis=0)[1:-1] - e_old)
+        free = p[2:-2]  # nodes 2 … N−2 (a view into p)
+        for _ in range(RETRACT_STEPS):
+            e = np.diff(p, axis=0)[1:-1]
+            now = np.sqrt(_dot(e.T, e.T))
+            t = e / now[:, None]
+            # JJᵀ: diagonal = free end nodes per edge (1 at the two end edges, else 2),
+            # off-diagonal −t_j·t_{j+1} over the shared (free) node
+            diag = np.full(now.size, 2.0)
+            diag[0] = diag[-1] = 1.0
+            off = -np.einsum("ij,ij->i", t[:-1], t[1:])
+            _, _, mu, info = lapack.dptsv(diag, off, now - target)
+            if info != 0:  # not positive definite (a straight, taut chain): no move
+                break
+            # −Jᵀμ at the free node k: μ_k t_k − μ_{k−1} t_{k−1} (edges k−1 in, k out)
+            free += mu[1:, None] * t[1:] - mu[:-1, None] * t[:-1]
+        y[self._pos] = p
+        y[self.clamped] = x[self.clamped] + np.asarray(dx)[self.clamped]
+        return y
 
     @cached_property
     def free(self) -> np.ndarray:

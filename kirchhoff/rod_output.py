@@ -141,8 +141,11 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
     rod = KirchhoffRod.from_case(case)
     if linear_solver is None:
         linear_solver = case.solver.linear_solver
+    # the continuous absorption located as a snap is (solver.path.PathControls.
+    # locate_phase_changes): the rod's steps are 0.03–0.1 turn there
     controls = controls_from_case(
         case, predictor=getattr(case.solver, "predictor", "quadratic"),
+        locate_phase_changes=True,
         newton=NewtonControls(tolerance=case.solver.tolerance,
                               max_iterations=case.solver.max_iterations,
                               descent_iterations=case.solver.snap_iterations))

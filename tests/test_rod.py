@@ -233,6 +233,17 @@ def test_reference_twist_is_the_parallel_transport_angle():
         assert float(_reference_twist(tuple(t0), tuple(t1))) == pytest.approx(direct, abs=1e-12)
 
 
+def _turned(rod, x, phi):
+    """x turned about the axis by phi: positions rotated, twist angles + phi."""
+    c, s = math.cos(phi), math.sin(phi)
+    y = x.copy()
+    p = x[rod._pos]
+    y[rod._pos] = np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1],
+                                   p[:, 2]])
+    y[rod._theta] += phi
+    return y
+
+
 def test_energy_is_invariant_under_turns_about_the_axis():
     """E(Rz(φ)x, θ + φ) = E(x, θ), also for many turns: why the top clamp's twist angle
     is its natural value plus 2π(n − n0), with no modulo."""
@@ -240,14 +251,64 @@ def test_energy_is_invariant_under_turns_about_the_axis():
     rng = np.random.default_rng(3)
     x = rod.natural_state() + 0.03 * rng.standard_normal(rod.n_dofs)
     e = rod.energy(x)
-    pos, th = rod._pos, rod._theta
     for phi in (0.7, 2 * math.pi, -9.5 * 2 * math.pi):
-        c, s = math.cos(phi), math.sin(phi)
-        y = x.copy()
-        p = x[pos]
-        y[pos] = np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1], p[:, 2]])
-        y[th] += phi
-        assert rod.energy(y) == pytest.approx(e, rel=1e-10)
+        assert rod.energy(_turned(rod, x, phi)) == pytest.approx(e, rel=1e-10)
+
+
+def test_retract_keeps_the_linearised_edge_lengths_and_is_first_order_exact():
+    """KirchhoffRod.retract(x, dx): every edge with a free node gets the length
+    |e| + t·de (the linearisation of x + dx), to the Gauss–Newton steps' accuracy — the
+    error after x + dx is O(|de|²) ~ 1e-4 mm here and each step squares it, so 1e-12 mm
+    after two; the clamped dofs and the twist angles move by exactly dx; and it agrees
+    with x + dx to first order: halving dx divides the difference by ~4 (3.5–4.5)."""
+    rod = _short_helix(epc=12, coils=2.0)
+    rng = np.random.default_rng(8)
+    x = rod.natural_state() + 0.02 * rng.standard_normal(rod.n_dofs)
+    x[rod.clamped] = rod.clamp_values(1.9, 0.9 * rod.length)
+    dx = 0.01 * rng.standard_normal(rod.n_dofs)
+    dx[rod.clamped] = 0.0
+
+    def lengths(v):
+        return np.linalg.norm(np.diff(v[rod._pos], axis=0), axis=1)
+
+    e = np.diff(x[rod._pos], axis=0)
+    linear = lengths(x) + np.einsum("ij,ij->i", e / lengths(x)[:, None],
+                                    np.diff(dx[rod._pos], axis=0))
+    y = rod.retract(x, dx)
+    assert np.abs(lengths(y) - linear)[1:-1].max() <= 1e-12
+    assert np.abs(lengths(x + dx) - linear)[1:-1].max() > 1e-6  # what it removes
+    assert np.array_equal(y[rod.clamped], x[rod.clamped])
+    assert np.array_equal(y[rod._theta], (x + dx)[rod._theta])
+    gaps = [np.abs(rod.retract(x, dx / 2**k) - (x + dx / 2**k)).max() for k in range(3)]
+    assert all(3.5 < a / b < 4.5 for a, b in zip(gaps[:-1], gaps[1:], strict=True))
+
+
+def test_newton_with_the_retract_reaches_the_same_equilibrium_in_fewer_iterations():
+    """One unwinding step of 0.05 turn on a stretched 3-coil rod, from the linear
+    predictor, with and without KirchhoffRod.retract (NewtonControls.retract): the same
+    equilibrium (1e-8 mm: both converge to a relative residual of 1e-10) in fewer
+    iterations with it (measured 4 against 7 on this step)."""
+    import dataclasses
+
+    from solver.linear import DirectSolver
+    from solver.newton import FreeBlocks, NewtonControls, newton_solve, set_clamps
+
+    rod = _short_helix(epc=24, coils=3.0)
+    z = 0.8 * rod.length
+    x = _walk(rod, rod.natural_state(), (3.0, rod.geometry.z0), (3.0, z), 6)
+    blocks = FreeBlocks(rod.n_dofs, rod.clamped)
+    f, c = blocks.free, blocks.clamped
+    y = set_clamps(rod, x, 2.95, z)
+    h = rod.hessian(x)
+    dc = y[c] - x[c]
+    y[f] = x[f] + spla.spsolve(h[f][:, f].tocsc(), -(rod.gradient(x)[f] + h[f][:, c] @ dc))
+    runs = {}
+    for retract in (True, False):
+        controls = dataclasses.replace(NewtonControls(tolerance=1e-10), retract=retract)
+        runs[retract] = newton_solve(rod, y, controls, DirectSolver("auto"), blocks)
+        assert runs[retract].converged
+    assert np.abs(runs[True].x - runs[False].x).max() < 1e-8
+    assert runs[True].iterations < runs[False].iterations
 
 
 def test_straight_rod_uniform_twist_is_exact():
@@ -403,7 +464,8 @@ def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
     16 elements per coil): the whole sequence the FE run must show, on the rod model.
 
     Measured (2026-12-12): injection at n = 2.788 with a jump of M of +0.0914 N·mm,
-    absorption at n = −2.039 with +0.0007 N·mm; the perversion from s/L = 0.73 to 0.17,
+    absorption at n = −2.039 with +0.0007 N·mm (located since 2026-12-20: −1.995, the
+    state before 4e-4 turn earlier; −2.039 was the first state past it, 0.05 turn on); the perversion from s/L = 0.73 to 0.17,
     never back; plateau mean −0.05455 N·mm against the biphasic −0.05326 at n = 0
     (2.4 %: 6 coils leave boundary layers of ~0.4 coil at each clamp); the M(n)
     oscillation's fitted period 1.005 turns; energy balance per snap-free segment ≤ 1.1e-4.
@@ -441,6 +503,13 @@ def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
     travel = s["perversion_travel"]
     assert travel["start"] > 0.6 and travel["end"] < 0.3
     assert travel["backtrack"] <= 5e-3  # a fraction of one element (1/96 of L)
+
+    # the continuous absorption located as the snaps are (PathControls.
+    # locate_phase_changes): the state before it lies within the located bracket,
+    # locate_tolerance·n0 = 1e-4·6 turn, not a whole step (0.02·6 = 0.12 turn) before
+    k = int(np.flatnonzero(t["event"] == "absorption")[0])
+    assert t["event_kind"][k] == "continuous"
+    assert 0 < t["n"][k - 1] - t["n"][k] <= 1e-4 * case.geometry.coils * (1 + 1e-6)
 
     # the snaps: a jump of M at injection, a much smaller one at absorption (τ0)
     jump_in, jump_out = s["injection"]["torque_jump"], s["absorption"]["torque_jump"]
