@@ -155,8 +155,9 @@ def _to_q_gradient(t, ln, gu, gq):
 
 @njit(cache=True, nogil=True)
 def bend_twist_hessian(edge, node, lam, stiff):
-    """∇²_q F (S, 8, 8); edge, node, lam as in :func:`bend_twist_gradient`, stiff (S, 3)
-    = h_k (rod_derivatives.bend_twist_hessian)."""
+    """∇²_q F (S, 8, 8), exactly symmetric; edge, node, lam as in
+    :func:`bend_twist_gradient`, stiff (S, 3) = h_k (rod_derivatives.bend_twist_hessian).
+    Each stencil's Hessian is computed on its upper triangle and mirrored."""
     n = node.shape[0]
     out = np.empty((n, 8, 8))
     t, a, b = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
@@ -169,7 +170,7 @@ def bend_twist_hessian(edge, node, lam, stiff):
     v, df = np.empty(3), np.empty(6)
     psi, dpsi = np.empty(2), np.empty((2, 3))
     rho, sig = np.empty(2), np.empty(2)
-    lows, ys = np.empty((14, 6)), np.empty((14, 6))
+    z, y6, y7 = np.empty((2, 6)), np.empty(6), np.empty(6)
     pm = np.empty((2, 3, 3))
     tmp = np.empty((8, 8))
     for s in range(n):
@@ -179,23 +180,28 @@ def bend_twist_hessian(edge, node, lam, stiff):
         _kn(t, kb, kn)
         _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn,
                           g, lam[s], gu)
-        # Σ_k h_k ∇s_k ∇s_kᵀ
+        # Σ_k h_k ∇s_k ∇s_kᵀ (upper triangle)
         h0, h1, h2 = stiff[s, 0], stiff[s, 1], stiff[s, 2]
         for i in range(8):
             gi0, gi1, gi2 = h0 * g[0, i], h1 * g[1, i], h2 * g[2, i]
-            for j in range(8):
+            for j in range(i, 8):
                 hu[i, j] = gi0 * g[0, j] + gi1 * g[1, j] + gi2 * g[2, j]
         _weighted_hessian(t, a, b, w, cs, sn, kb, jkb, p, q, dchi, ddet, dden, chi, det,
-                          den, r2, kn, lam[s], hu, v, df, psi, dpsi, rho, sig, lows, ys)
+                          den, r2, kn, lam[s], hu, v, df, psi, dpsi, rho, sig, z, y6, y7)
+        for i in range(8):
+            for j in range(i):
+                hu[i, j] = hu[j, i]
         _to_q_hessian(t, ln, hu, gu, pm, tmp, out[s])
     return out
 
 
 @njit(cache=True, nogil=True)
 def _weighted_hessian(t, a, b, w, cs, sn, kb, jkb, p, q, dchi, ddet, dden, chi, det, den,
-                      r2, kn, lam_s, hu, v, df, psi, dpsi, rho, sig, lows, ys):
-    """Add ∇²_u (λ·s) at fixed λ to hu (8, 8) (rod_derivatives._Stencils.weighted_hessian,
-    whose comments name the terms)."""
+                      r2, kn, lam_s, hu, v, df, psi, dpsi, rho, sig, z, y6, y7):
+    """Add ∇²_u (λ·s) at fixed λ to the upper triangle of hu (8, 8)
+    (rod_derivatives._Stencils.weighted_hessian, whose comments name the terms). Its
+    low-rank part Yᵀ L of (14, 6) rows is summed term by term without the rows' zeros:
+    the rows Ψ_j and Dψ have 3 and 2 nonzero entries of 6."""
     lam1, lam2, lam3 = lam_s[0], lam_s[1], lam_s[2]
     inv = 1.0 / chi
     for j in range(2):
@@ -213,57 +219,39 @@ def _weighted_hessian(t, a, b, w, cs, sn, kb, jkb, p, q, dchi, ddet, dden, chi, 
     c66 = (-2.0 * lam3) * (-2.0 * den * det / r4)
     c67 = (-2.0 * lam3) * ((det * det - den * den) / r4)
     for c in range(6):
-        lows[0, c] = df[c]
-        lows[1, c] = dchi[c]
-        ys[0, c] = -dchi[c] * inv
-        ys[1, c] = -df[c] * inv
-        lows[6, c] = ddet[c]
-        lows[7, c] = dden[c]
-        ys[6, c] = c66 * ddet[c] + c67 * dden[c]
-        ys[7, c] = c67 * ddet[c] - c66 * dden[c]
+        y6[c] = c66 * ddet[c] + c67 * dden[c]
+        y7[c] = c67 * ddet[c] - c66 * dden[c]
     for j in range(2):
-        r_z = kn[j] * w[j] - kb[2]
+        # Z_j = r_j (slot j) − ν_j, ν_j = J_kbᵀ n_j, n_j = e_z + t_j
         for c in range(6):
-            # Z_j = r_j (slot j) − ν_j, ν_j = J_kbᵀ n_j, n_j = e_z + t_j
-            nu = t[j, 0] * jkb[0, c] + t[j, 1] * jkb[1, c] + (t[j, 2] + 1.0) * jkb[2, c]
-            lows[2 + j, c] = 0.0
-            ys[2 + j, c] = -nu
-        for k in range(3):
-            lows[2 + j, 3 * j + k] = dpsi[j, k]
-        ys[2 + j, 3 * j + 0] += -kb[0]
-        ys[2 + j, 3 * j + 1] += -kb[1]
-        ys[2 + j, 3 * j + 2] += r_z
-        for c in range(6):
-            lows[4 + j, c] = ys[2 + j, c]
-            ys[4 + j, c] = lows[2 + j, c]
-    for r in range(3):
-        for c in range(6):
-            lows[8 + r, c] = jkb[r, c]
-            ys[11 + r, c] = -jkb[r, c]
-            ys[8 + r, c] = 0.0
-            lows[11 + r, c] = 0.0
-        ys[8 + r, r] = -psi[0]
-        ys[8 + r, 3 + r] = -psi[1]
-        lows[11 + r, r] = psi[0]
-        lows[11 + r, 3 + r] = psi[1]
+            z[j, c] = -(t[j, 0] * jkb[0, c] + t[j, 1] * jkb[1, c]
+                        + (t[j, 2] + 1.0) * jkb[2, c])
+        z[j, 3 * j + 0] -= kb[0]
+        z[j, 3 * j + 1] -= kb[1]
+        z[j, 3 * j + 2] += kn[j] * w[j] - kb[2]
     for i in range(6):
-        for j in range(6):
-            acc = 0.0
-            for m in range(14):
-                acc += ys[m, i] * lows[m, j]
-            hu[i, j] += acc
+        ji, ki = i // 3, i % 3
+        for k in range(i, 6):
+            jk, kk = k // 3, k % 3
+            acc = -(dchi[i] * df[k] + df[i] * dchi[k]) * inv  # kb·V at fixed V
+            acc += y6[i] * ddet[k] + y7[i] * dden[k]  # the atan2's
+            acc += z[jk, i] * dpsi[jk, kk] + dpsi[ji, ki] * z[ji, k]  # Ψ_j, Z_j
+            acc -= psi[ji] * jkb[ki, k] + jkb[kk, i] * psi[jk]  # J_kb, Dψ
+            hu[i, k] += acc
     # the full-rank t0–t1 block: −2[V]×/χ − (f/χ + 2λ3 φ_Q) I − 2λ3 φ_D ∂²D/∂t0∂t1
     phi_d, phi_q = den / r2, -det / r2
     diag = f * inv + 2.0 * lam3 * phi_q
     cross = -2.0 * inv
     dterm = 2.0 * lam3 * phi_d
-    b01 = ((-diag, cross * -v[2] - dterm, cross * v[1]),
-           (cross * v[2] + dterm, -diag, cross * -v[0]),
-           (cross * -v[1], cross * v[0], -diag))
-    for i in range(3):
-        for j in range(3):
-            hu[i, 3 + j] += b01[i][j]
-            hu[3 + j, i] += b01[i][j]
+    hu[0, 3] += -diag
+    hu[0, 4] += cross * -v[2] - dterm
+    hu[0, 5] += cross * v[1]
+    hu[1, 3] += cross * v[2] + dterm
+    hu[1, 4] += -diag
+    hu[1, 5] += cross * -v[0]
+    hu[2, 3] += cross * -v[1]
+    hu[2, 4] += cross * v[0]
+    hu[2, 5] += -diag
     # (t, θ_j): ∇_t (kb·W_j), W_j = −σ_j a_j + ρ_j b_j
     for j in range(2):
         rr, ss = -sig[j], rho[j]
@@ -277,7 +265,6 @@ def _weighted_hessian(t, a, b, w, cs, sn, kb, jkb, p, q, dchi, ddet, dden, chi, 
                 k = c - 3 * j
                 dk = dw0 if k == 0 else (dw1 if k == 1 else dw2)
                 acc += -kn[j] * dk - psi_w * kb[k]
-            hu[6 + j, c] += acc
             hu[c, 6 + j] += acc
         # (θ_j, θ_j): −kb·(ρ_j a_j + σ_j b_j)
         hu[6 + j, 6 + j] -= rho[j] * p[j] + sig[j] * q[j]
@@ -286,7 +273,7 @@ def _weighted_hessian(t, a, b, w, cs, sn, kb, jkb, p, q, dchi, ddet, dden, chi, 
 @njit(cache=True, nogil=True)
 def _to_q_hessian(t, ln, hu, gu, pm, tmp, hq):
     """∇²_u, ∇_u → ∇²_q: P ∇²_u P + Σ_i g_i ∂²t_i/∂e² (rod_derivatives._Stencils.
-    to_q_hessian), into hq (8, 8)."""
+    to_q_hessian), into hq (8, 8): its upper triangle computed, then mirrored."""
     for j in range(2):
         inv = 1.0 / ln[j]
         for r in range(3):
@@ -301,23 +288,26 @@ def _to_q_hessian(t, ln, hu, gu, pm, tmp, hq):
                     acc += hu[i, 3 * jb + k] * pm[jb, k, c]
                 tmp[i, 3 * jb + c] = acc
         tmp[i, 6], tmp[i, 7] = hu[i, 6], hu[i, 7]
-    # hq = P tmp
+    # hq = P tmp, upper triangle
     for ib in range(2):
         for r in range(3):
-            for c in range(8):
+            row = 3 * ib + r
+            for c in range(row, 8):
                 acc = 0.0
                 for k in range(3):
                     acc += pm[ib, r, k] * tmp[3 * ib + k, c]
-                hq[3 * ib + r, c] = acc
-    for c in range(8):
-        hq[6, c], hq[7, c] = tmp[6, c], tmp[7, c]
+                hq[row, c] = acc
+    hq[6, 6], hq[6, 7], hq[7, 7] = tmp[6, 6], tmp[6, 7], tmp[7, 7]
     for j in range(2):
         gt0, gt1, gt2 = gu[3 * j], gu[3 * j + 1], gu[3 * j + 2]
         tg = t[j, 0] * gt0 + t[j, 1] * gt1 + t[j, 2] * gt2
         inv2 = 1.0 / (ln[j] * ln[j])
         gt = (gt0, gt1, gt2)
         for r in range(3):
-            for c in range(3):
+            for c in range(r, 3):
                 val = (3.0 * tg * t[j, r] * t[j, c] - gt[r] * t[j, c] - t[j, r] * gt[c]
                        - (tg if r == c else 0.0))
                 hq[3 * j + r, 3 * j + c] += val * inv2
+    for i in range(8):
+        for c in range(i):
+            hq[i, c] = hq[c, i]
