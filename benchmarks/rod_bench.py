@@ -1,5 +1,22 @@
 """Benchmark and studies of the Kirchhoff clamped rod (kirchhoff/rod.py).
 
+    python benchmarks/rod_bench.py protocol CASE_DIR [--tree DIR] [--out DIR]
+        a case's whole protocol on the rod, as `helixfem` runs it
+        (kirchhoff.rod_output.write_rod_results): one line of wall and CPU time, states,
+        Newton iterations, and the physics to compare — the events (kind, n), the
+        plateau (mean M over the mixed states, and the mean over whole turns of n, which
+        the states' spacing does not weigh), the perversion's travel. --tree: run the
+        project's code from another checkout DIR (e.g. an export of an older commit),
+        so that old and new are timed by the same script.
+    python benchmarks/rod_bench.py retract CASE_DIR [--at 6 2 0] [--dn 0.03 0.06 0.1]
+        Newton's iterations for one unwinding step of dn turns from states of the case's
+        protocol at n = --at (the linear predictor, the case's tolerance), with and
+        without KirchhoffRod.retract (NewtonControls.retract).
+    python benchmarks/rod_bench.py compare CASE_DIR --old DIR [--rounds 2]
+        `protocol` of the old tree and of this one, in turn (old, new, old, new …: the
+        machine's load drifts), each in its own process; prints every run's line, the
+        medians, and the differences of the physics (events' n, plateau, travel).
+
     python benchmarks/rod_bench.py unwind [--epc 24] [--coils 9.5] [--z 0.82] [--out DIR]
                                           [--breakdown]
         the paper's protocol, n0 → −n0, with the shared path follower: wall time, steps,
@@ -30,8 +47,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import math
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from collections import defaultdict
@@ -39,10 +59,20 @@ from pathlib import Path
 
 import numpy as np
 
-from helixfem.case import case_from_dict
-from kirchhoff.rod import KirchhoffRod
-from solver.newton import NewtonControls
-from solver.path import controls_from_case, follow_path, waypoints_from_case
+
+def _tree_from_argv():
+    """--tree DIR: put that checkout first on sys.path, before the project is imported."""
+    if "--tree" in sys.argv:
+        tree = sys.argv[sys.argv.index("--tree") + 1]
+        sys.path.insert(0, str(Path(tree).resolve()))
+
+
+_tree_from_argv()
+
+from helixfem.case import case_from_dict, load_case  # noqa: E402
+from kirchhoff.rod import KirchhoffRod  # noqa: E402
+from solver.newton import NewtonControls  # noqa: E402
+from solver.path import controls_from_case, follow_path, waypoints_from_case  # noqa: E402
 
 
 def _case(coils, epc, z_over_L, path=None):
@@ -309,9 +339,160 @@ def clamps(args):
               f"({time.perf_counter() - t0:.1f} s)")
 
 
+def _whole_turn_mean(n, m):
+    """Mean of M(n) over the largest whole number of turns inside the n range of the
+    mixed states, trapezoidal in n: the once-per-turn oscillation averages out and the
+    states' spacing carries no weight (unlike the mean over the states)."""
+    order = np.argsort(n)
+    n, m = n[order], m[order]
+    turns = math.floor(n[-1] - n[0]) if n.size > 1 else 0
+    if turns < 1:
+        return math.nan
+    lo = 0.5 * (n[0] + n[-1]) - 0.5 * turns
+    grid = np.linspace(lo, lo + turns, 400 * turns + 1)
+    values = np.interp(grid, n, m)
+    return float(np.sum(0.5 * (values[1:] + values[:-1]) * np.diff(grid)) / turns)
+
+
+def protocol(args):
+    from kirchhoff.rod_output import write_rod_results
+    from postprocess.summary import model_summary, unwinding_rows
+    from postprocess.tables import read_table
+
+    case = load_case(Path(args.case_dir) / "case.toml")
+    counts = {"states": 0, "iterations": 0}
+
+    def progress(rec):
+        counts["states"] += 1
+        counts["iterations"] += rec.iterations
+
+    with contextlib.ExitStack() as stack:
+        out = args.out or stack.enter_context(tempfile.TemporaryDirectory(prefix="rod_"))
+        t0, c0 = time.perf_counter(), time.process_time()
+        write_rod_results(case, out, on_progress=progress)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        table = read_table(Path(out) / "rod.csv")
+    z = case.protocol.z_over_L * case.geometry.length
+    summary = model_summary(table, z, case.geometry.coils)
+    rows = unwinding_rows(table, z)
+    mixed = np.array([str(v) == "mixed" for v in table["state"][rows]], dtype=bool)
+    events = [(str(table["event"][k]), str(table["event_kind"][k]), float(table["n"][k]))
+              for k in range(len(table["n"])) if table["event"][k]]
+    travel = summary["perversion_travel"] or {}
+    result = dict(
+        wall=wall, cpu=cpu, states=counts["states"], iterations=counts["iterations"],
+        events=events, plateau=summary["plateau_torque_mean"],
+        plateau_turns=_whole_turn_mean(table["n"][rows][mixed], table["torque"][rows][mixed]),
+        travel=[travel.get("start", math.nan), travel.get("end", math.nan),
+                travel.get("backtrack", math.nan)],
+        load=os.getloadavg()[0])
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(_protocol_line(result), flush=True)
+
+
+def _protocol_line(r):
+    events = ", ".join(f"{e} ({k}) n = {n:.4f}" for e, k, n in r["events"]) or "no events"
+    start, end, back = r["travel"]
+    return (f"{r['wall']:6.1f} s wall {r['cpu']:6.1f} s CPU, {r['states']} states, "
+            f"{r['iterations']} iterations; {events}; plateau M {r['plateau']:.6f} "
+            f"(whole turns {r['plateau_turns']:.6f}) N·mm; perversion s/L {start:.4f} → "
+            f"{end:.4f} (backtrack {back:.4f}); load {r['load']:.2f}")
+
+
+def retract(args):
+    import dataclasses
+
+    from solver.linear import DirectSolver
+    from solver.newton import FreeBlocks, newton_solve, set_clamps
+    from solver.stability import linearise
+
+    case = load_case(Path(args.case_dir) / "case.toml")
+    rod = KirchhoffRod.from_case(case)
+    z = case.protocol.z_over_L * case.geometry.length
+    targets = sorted(args.at, reverse=True)
+    states = {}
+
+    class _Enough(Exception):
+        pass
+
+    def on_step(rec):
+        for n in targets:
+            if n not in states and abs(rec.z - z) < 1e-9 * z and rec.n <= n:
+                states[n] = (rec.n, rec.x.copy())
+        if len(states) == len(targets):
+            raise _Enough
+
+    with contextlib.suppress(_Enough):
+        follow_path(rod, waypoints_from_case(case), controls_from_case(case),
+                    on_step=on_step, keep_states=False)
+    blocks = FreeBlocks(rod.n_dofs, rod.clamped)
+    f, c = blocks.free, blocks.clamped
+    base = controls_from_case(case).newton
+    print("state n   dn     iterations with retract / without (x: not converged)")
+    for n_target in targets:
+        n, x = states[n_target]
+        lin = linearise(rod, x, blocks, DirectSolver("auto"), eigen=False)
+        g = rod.gradient(x)
+        for dn in args.dn:
+            y = set_clamps(rod, x, n - dn, z)
+            dc = y[c] - x[c]
+            y[f] = x[f] - lin.factor.solve(g[f] + lin.h_fc @ dc)
+            cells = []
+            for on in (True, False):
+                res = newton_solve(rod, y, dataclasses.replace(base, retract=on),
+                                   DirectSolver("auto"), blocks)
+                cells.append(f"{res.iterations}{'' if res.converged else 'x'}")
+            print(f"{n:8.4f} {dn:5.3f}  {cells[0]:>4} / {cells[1]}")
+
+
+def compare(args):
+    script = Path(__file__).resolve()
+    here = script.parents[1]
+    runs = {"old": [], "new": []}
+    for _ in range(args.rounds):
+        for name, tree in (("old", Path(args.old).resolve()), ("new", here)):
+            cmd = [sys.executable, str(script), "protocol", str(Path(args.case_dir).resolve()),
+                   "--json", "--tree", str(tree)]
+            done = subprocess.run(cmd, capture_output=True, text=True, check=True,
+                                  cwd=str(tree))
+            r = json.loads(done.stdout.strip().splitlines()[-1])
+            runs[name].append(r)
+            print(f"{name}: {_protocol_line(r)}", flush=True)
+    for name in ("old", "new"):
+        rs = runs[name]
+        print(f"median {name}: {float(np.median([r['wall'] for r in rs])):.1f} s wall, "
+              f"{float(np.median([r['cpu'] for r in rs])):.1f} s CPU")
+    old, new = runs["old"][0], runs["new"][0]
+    if [e[:2] for e in old["events"]] != [e[:2] for e in new["events"]]:
+        print("events differ: old", old["events"], "new", new["events"])
+    else:
+        dn = [b[2] - a[2] for a, b in zip(old["events"], new["events"], strict=True)]
+        print("events' n new − old: " + ", ".join(f"{e[0]} {d:+.2e}" for e, d in
+                                                 zip(old["events"], dn, strict=True)))
+    for key in ("plateau", "plateau_turns"):
+        print(f"{key}: new/old − 1 = {new[key] / old[key] - 1:+.2e}")
+    print("perversion travel new − old (start, end, backtrack): " + ", ".join(
+        f"{b - a:+.2e}" for a, b in zip(old["travel"], new["travel"], strict=True)))
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = p.add_subparsers(dest="what", required=True)
+    r = sub.add_parser("protocol")
+    r.add_argument("case_dir")
+    r.add_argument("--tree")
+    r.add_argument("--out")
+    r.add_argument("--json", action="store_true")
+    rt = sub.add_parser("retract")
+    rt.add_argument("case_dir")
+    rt.add_argument("--at", type=float, nargs="+", default=[6.0, 2.0, 0.0])
+    rt.add_argument("--dn", type=float, nargs="+", default=[0.03, 0.06, 0.1])
+    cm = sub.add_parser("compare")
+    cm.add_argument("case_dir")
+    cm.add_argument("--old", required=True)
+    cm.add_argument("--rounds", type=int, default=2)
     u = sub.add_parser("unwind")
     u.add_argument("--epc", type=int, default=24)
     u.add_argument("--coils", type=float, default=9.5)
@@ -335,8 +516,9 @@ def main():
     cl.add_argument("--epc", type=int, default=72)
     cl.add_argument("--z", type=float, default=0.82)
     args = p.parse_args()
-    {"unwind": unwind, "calls": calls, "convergence": convergence,
-     "plateau": plateau, "clamps": clamps}[args.what](args)
+    {"unwind": unwind, "calls": calls, "convergence": convergence, "plateau": plateau,
+     "clamps": clamps, "protocol": protocol, "retract": retract,
+     "compare": compare}[args.what](args)
 
 
 if __name__ == "__main__":
