@@ -79,26 +79,57 @@ def _banded(a: sp.csr_matrix, kl: int, ku: int) -> Factor:
 class _BandLayout:
     """Where a canonical CSR pattern's entries go in LAPACK's band storage: the matrix
     (2kl + ku + 1, n), entry (i, j) at row kl + ku + i − j, column j (``flat``: those
-    positions in the flattened array, in the order of the CSR data)."""
+    positions in the flattened array, in the order of the CSR data). For a pattern
+    that is its own transpose, also the upper triangle in symmetric band storage
+    (ku + 1, n), entry (i ≤ j) at row ku + i − j (``upper``: which data, ``upper_flat``:
+    where), and ``transpose``: the data's permutation to the transpose's order."""
 
     kl: int
     ku: int
     n: int
     flat: np.ndarray
+    upper: np.ndarray | None = None
+    upper_flat: np.ndarray | None = None
+    transpose: np.ndarray | None = None
 
     @classmethod
     def of(cls, a: sp.csr_matrix, kl: int, ku: int) -> _BandLayout:
         n = a.shape[0]
         rows = _row_of_entries(a)
         flat = (kl + ku + rows - a.indices) * n + a.indices
-        return cls(kl, ku, n, flat)
+        key = rows.astype(np.int64) * n + a.indices  # sorted: canonical CSR
+        mirrored = a.indices.astype(np.int64) * n + rows
+        where = np.minimum(np.searchsorted(key, mirrored), key.size - 1)
+        if kl != ku or not np.array_equal(key[where], mirrored):
+            return cls(kl, ku, n, flat)
+        upper = np.flatnonzero(rows <= a.indices)
+        upper_flat = (ku + rows[upper] - a.indices[upper]) * n + a.indices[upper]
+        return cls(kl, ku, n, flat, upper, upper_flat, where)
 
 
 def _banded_lu(data: np.ndarray, layout: _BandLayout) -> Factor:
-    """dgbtrf of the matrix whose CSR data are ``data`` on the pattern of ``layout``
-    (plain assignment: no duplicates; 0.46 ms against 1.1 ms for np.add.at on the
-    9.5-coil rod at 72 elements per coil, 2 743 dofs, of a 2.4 ms factorisation)."""
+    """The factor of the matrix whose CSR data are ``data`` on the pattern of ``layout``:
+    Cholesky (LAPACK dpbtrf/dpbtrs) when it is symmetric positive definite, else LU with
+    partial pivoting (dgbtrf/dgbtrs). Why Cholesky first: the Kirchhoff rod's tangents
+    are symmetric and, along its stable branches, definite, and on the paper's rod
+    (2 729 free dofs, half-bandwidth 10) dpbtrf took 0.25 ms against dgbtrf's 0.50 ms
+    and a solve 0.06 ms against 0.12 ms (best of 30, side by side); an indefinite or
+    singular matrix costs one failed dpbtrf more and gets the LU as before.
+    Plain assignment into the band (no duplicates): 0.46 ms against 1.1 ms for np.add.at
+    on that rod, of a 2.4 ms factorisation."""
     kl, ku, n = layout.kl, layout.ku, layout.n
+    if layout.upper is not None and np.array_equal(data, data[layout.transpose]):
+        sb = np.zeros((ku + 1, n))
+        sb.ravel()[layout.upper_flat] = data[layout.upper]
+        c, info = lapack.dpbtrf(sb, overwrite_ab=1)
+        if info == 0:
+            def solve_cholesky(b: np.ndarray) -> np.ndarray:
+                x, info_s = lapack.dpbtrs(c, np.asarray(b, dtype=float))
+                if info_s != 0:
+                    raise ValueError(f"dpbtrs: illegal argument {-info_s}")
+                return x
+
+            return Factor("banded-cholesky", solve_cholesky, (n, n))
     ab = np.zeros((2 * kl + ku + 1, n))
     ab.ravel()[layout.flat] = data
     lu, piv, info = lapack.dgbtrf(ab, kl, ku, overwrite_ab=1)

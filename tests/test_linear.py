@@ -239,3 +239,33 @@ def test_the_direct_solver_keeps_a_banded_patterns_layout(monkeypatch):
     zeroed.data[zeroed.indices == 7] = 0.0
     with pytest.raises(RuntimeError, match="singular"):
         solver.factorize(zeroed)
+
+
+def test_symmetric_definite_banded_matrices_get_the_banded_cholesky():
+    """A symmetric positive definite banded matrix is factorised by Cholesky (dpbtrf),
+    one that is symmetric but indefinite, or has a symmetric pattern but not symmetric
+    numbers, by the LU as before; all solve to the backward error of a well-conditioned
+    matrix (cond ~ 10: 1e-12), in the one-shot factorize and in the DirectSolver, whose
+    layout serves both kinds of the same pattern."""
+    from solver.linear import DirectSolver
+
+    rng = np.random.default_rng(6)
+    half = _banded_matrix(kl=4, ku=4, seed=7)
+    spd = (half + half.T).tocsr()  # diagonally dominant (16 against < 8): definite
+    spd.sort_indices()
+    indefinite = spd.copy()
+    indefinite.data[indefinite.indices == _row_of(indefinite)] *= np.where(
+        np.arange(300) % 2 == 0, 1.0, -1.0)  # diagonal of alternating signs: indefinite
+    skewed = spd.copy()
+    skewed.data = skewed.data * (1.0 + 0.01 * rng.standard_normal(skewed.nnz))
+    b = rng.standard_normal(300)
+    solver = DirectSolver("auto")
+    for a, method in ((spd, "banded-cholesky"), (indefinite, "banded"), (skewed, "banded"),
+                      (spd, "banded-cholesky")):
+        for factor in (factorize(a, "auto"), solver.factorize(a)):
+            assert factor.method == method
+            assert np.abs(a @ factor.solve(b) - b).max() < 1e-12 * np.abs(b).max() * 10
+
+
+def _row_of(a):
+    return np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
