@@ -64,7 +64,7 @@ from solver.path_controls import PathControls, controls_from_case, waypoints_fro
 from solver.predictor import _predict
 from solver.snaps import DescentStore, _no_jump, _snap
 from solver.stability import Linearisation, classify_event, linearise
-from solver.step_control import _jumped, _next_step, _Segments, _State
+from solver.step_control import _jumped, _next_step, _phase_change_inside, _Segments, _State
 
 __all__ = [
     "DescentStore",
@@ -321,7 +321,8 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
             failure = "jump"
         elif res.converged:
             lin_new = lin_at(res.x)
-            if not stability or lin_new.stable:
+            crossed = _phase_change_inside(model, state, res.x, step_len, locate, controls)
+            if (not stability or lin_new.stable) and not crossed:
                 same = state.stage == stage and state.arc < arc_new
                 # the converged try's iterations, the record's: a resume rebuilds
                 # last_iterations from the record, so the rule sees the same numbers
@@ -335,7 +336,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                              res.iterations if regular else 0)
                 deliver(_record(model, new, res.iterations, step_len, cuts, "", None))
                 return new
-            failure = "unstable"
+            failure = "unstable" if stability and not lin_new.stable else "phase"
         if (stability and failure == "newton" and soft and step_len <= locate
                 and predicting.predictor == "quadratic" and state.x_previous is not None):
             # before a snap from a soft state, the same step once more from the linear

@@ -92,6 +92,15 @@ class PathControls:
                                         steps overshot the valleys of a snap and the
                                         trust region shrank after each (measured by
                                         benchmarks/snap_descent.py, README).
+    locate_phase_changes                a converged, stable step across which the number of
+                                        perversions (model.chirality) changes is cut
+                                        like a failed one until it is no longer than
+                                        locate_tolerance: the continuous injections and
+                                        absorptions are then located as the snaps are,
+                                        not left to the step size. Off by default (the
+                                        FE rod); the Kirchhoff rod turns it on
+                                        (kirchhoff/rod_output.py), whose steps grew to
+                                        0.03–0.1 turn where its absorption lies.
     newton                              nonlinear solver settings.
     """
 
@@ -116,6 +125,7 @@ class PathControls:
     soft_ratio: float = 5e-2
     soft_mode_split: bool = True
     snap_extrapolate: bool = False
+    locate_phase_changes: bool = False
     newton: NewtonControls = field(
         default_factory=lambda: NewtonControls(stall_iterations=STALL_ITERATIONS))
 

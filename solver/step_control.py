@@ -36,6 +36,7 @@ class _State:
     # Newton iterations (NaN, 0 otherwise), what _next_step compares the next one with
     last_step: float = math.nan
     last_iterations: int = 0
+    perversions: int | None = None  # len(model.chirality(x).perversions), when asked
 
 
 class _Segments:
@@ -59,6 +60,23 @@ class _Segments:
         (n0, z0), (n1, z1) = self.points[stage], self.points[stage + 1]
         t = arc / self.lengths[stage]
         return n0 + t * (n1 - n0), z0 + t * (z1 - z0)
+
+
+def _perversions(model, x: np.ndarray) -> int:
+    return len(model.chirality(x).perversions)
+
+
+def _phase_change_inside(model, state: _State, x_new: np.ndarray, step_len: float,
+                         locate: float, controls) -> bool:
+    """With ``controls.locate_phase_changes``: does the number of perversions change
+    between state and x_new across a step longer than the located bracket (and still
+    cuttable above min_step)? Then the step is cut as towards a critical point."""
+    if not controls.locate_phase_changes or step_len <= locate \
+            or step_len * controls.cut < controls.min_step:
+        return False
+    if state.perversions is None:
+        state.perversions = _perversions(model, state.x)
+    return _perversions(model, x_new) != state.perversions
 
 
 def _next_step(state: _State, step_len: float, iterations: int, cuts: int, same: bool,
