@@ -50,28 +50,54 @@ def helix():
     return FERod(build_rod_mesh(geometry, spec), geometry, MATERIAL)
 
 
-def _newton(model, x, fixed, tol=1e-8, max_iterations=30):
-    """Test-local Newton on the dofs not in ``fixed``, with energy backtracking.
+def _newton(model, x, fixed, tol=1e-8, max_iterations=30, history=None):
+    """Test-local Newton on the dofs not in ``fixed``, with a backtracking line search.
     Convergence: |g_free|_inf ≤ tol · |g_fixed|_inf (relative to the reactions: the
     round-off floor of the residual is ~1e-13 N on these meshes at K = 2000 μ, against
-    reactions ≥ 1e-4 N; on the paper's rod it is larger, pitfalls.md)."""
+    reactions ≥ 1e-4 N; on the paper's rod it is larger, pitfalls.md). ``history``, a
+    list, receives that ratio at every iterate (the last one converged).
+
+    The line search backtracks on the energy (Armijo) while the step's predicted decrease
+    −r·dx is above the energy's round-off, and otherwise on the residual (‖r‖₂² must fall
+    by the same Armijo factor). The energy sums terms of size μ over the volume V, so it
+    is known to a fraction of eps·μ·V, not to eps·Π: on the helix below (μV = 17 N·mm,
+    Π = 1e-4 N·mm) the SkylakeX and Haswell kernels give energies 1.2e-16 N·mm apart at
+    one state, and a change of x by one ulp moves it by up to 2e-16; 100·eps·μ·V
+    (3.7e-13) is > 1000 times that. Near convergence the predicted decrease is far below
+    it (4e-19 N·mm at |r| = 1e-7·|g_c|), where comparing energies is a coin toss that the
+    BLAS kernel decides: it cut a converging step to 2⁻¹⁰ under the Haswell and
+    Sandybridge kernels and not under SkylakeX (issue 31)."""
     free = np.setdiff1d(np.arange(model.n_dofs), fixed)
+    resolution = 100 * np.finfo(float).eps * model.law.shear_modulus * model.assembly.volume
     e, g, H = model.energy_gradient_hessian(x)
-    for _ in range(max_iterations):
+    for iteration in range(max_iterations + 1):
         r = g[free]
-        if np.abs(r).max() <= tol * np.abs(g[fixed]).max():
+        ratio = np.abs(r).max() / np.abs(g[fixed]).max()
+        if history is not None:
+            history.append(ratio)
+        if ratio <= tol:
             return x
+        if iteration == max_iterations:
+            break
         dx = factorize(H[free][:, free], "superlu").solve(-r)
+        slope = r @ dx
+        on_energy = -slope > resolution
         t = 1.0
         while True:
             trial = x.copy()
             trial[free] += t * dx
-            if model.energy(trial) <= e + 1e-4 * t * (r @ dx) or t < 1e-3:
+            if on_energy:
+                accepted = model.energy(trial) <= e + 1e-4 * t * slope
+            else:
+                rt = model.gradient(trial)[free]
+                accepted = rt @ rt <= (1 - 2e-4 * t) * (r @ r)
+            if accepted or t < 1e-3:
                 break
             t *= 0.5
         x = trial
         e, g, H = model.energy_gradient_hessian(x)
-    raise AssertionError(f"test Newton did not converge: |r| = {np.abs(g[free]).max():.3g}")
+    raise AssertionError(f"test Newton did not converge in {max_iterations} iterations: "
+                         f"|r| = {np.abs(g[free]).max():.3g} N, {ratio:.3g} of the reactions")
 
 
 def _rotate_sections(model, x, dphi):
@@ -186,8 +212,9 @@ def test_structured_stiffness_equals_the_generic_tangent_contraction(helix):
 
 def test_stiffness_written_into_the_callers_array_is_the_one_returned(helix):
     """stiffness_out (FERod's slice of all elements' matrices) receives exactly the
-    matrices the kernel returns without it, in place; a strided array is refused, since
-    the kernel reshapes it in place and would otherwise fill a copy."""
+    matrices the kernel returns without it, in place (the same arithmetic into another
+    buffer, hence the same bits); a strided array is refused, since the kernel reshapes
+    it in place and would otherwise fill a copy."""
     a = helix.assembly
     sl = slice(0, 5)
     ue = 0.02 * np.random.default_rng(3).standard_normal((5, a.n_local_nodes, 3))
@@ -249,18 +276,40 @@ def _turn_predictor(model, turns):
 
 def test_newton_converges_from_the_linearised_predictor_of_a_clamp_rotation(helix):
     """1/64 turn from the natural state: the predictor's pressures are ~10⁴ times the
-    equilibrium ones. With tangent='auto' Newton converges in ≤ 6 iterations (measured
-    5; with the exact tangent 9 here, and never on a 3-coil rod at K = 5000 μ)."""
-    x = _newton(helix, _turn_predictor(helix, 1 / 64), helix.clamped, max_iterations=6)
+    equilibrium ones. tangent='auto' (the pressure's geometric stiffness left out far
+    from equilibrium) converges from there in far fewer iterations than the exact
+    tangent (measured 5 against 9; on a 3-coil rod at K = 5000 μ the exact one never
+    converges), and quadratically at the end, where it is the exact tangent.
+
+    No rounding can change these verdicts (issue 31). Each run crosses the tolerance
+    1e-8 from ≥ 10 times above it to ≥ 20 times below it, at the round-off floor
+    (residual/reactions of 1e-10 to 5e-10 in the iterations after convergence).
+    Measured with the SkylakeX, Haswell and Sandybridge OpenBLAS kernels, 'auto':
+    2.6, 2.5, 8.7e-3, 6.7e-2, 1.1e-7, (1.3 to 3.2)e-10; 'exact': ..., 5.9e-3, 5.7e-6,
+    (1.4 to 2.8)e-10. Asserted: 'auto' within 6 iterations, at least 3 fewer than the
+    exact tangent, and its last step above the floor squares the residual or better
+    (1.1e-7 against (6.7e-2)² = 4.5e-3)."""
+    exact = FERod(helix.rod_mesh, helix.geometry, MATERIAL, tangent="exact")
+    # at the natural state 'auto' is the exact tangent: one predictor for both
+    x0 = _turn_predictor(helix, 1 / 64)
+    auto_ratios, exact_ratios = [], []
+    x = _newton(helix, x0, helix.clamped, max_iterations=12, history=auto_ratios)
+    _newton(exact, x0, exact.clamped, max_iterations=30, history=exact_ratios)
     assert helix.near_equilibrium(x, helix.gradient(x))
+    auto_iterations, exact_iterations = len(auto_ratios) - 1, len(exact_ratios) - 1
+    assert auto_iterations <= 6
+    assert auto_iterations <= exact_iterations - 3
+    assert auto_ratios[-2] <= auto_ratios[-3] ** 2
 
 
 def test_section_rotation_update_changes_the_iterates_not_the_equilibrium(helix):
     """FERod.retract (the solvers' update with exact section rotations) keeps the clamps
     where the step puts them, and Newton reaches the same equilibrium with it as with
-    x + dx (1/64 turn from the linearised predictor; measured: 7 and 8 iterations,
-    states equal to 1e-13 mm; 1e-8 mm allows for the tolerance's residual 1e-8·|g_c|
-    over a stiffness ≥ ~1e-2 N/mm)."""
+    x + dx (1/64 turn from the linearised predictor; measured: 5 and 4 iterations,
+    states equal to 3.9e-10 mm; 1e-8 mm allows for the tolerance's residual 1e-8·|g_c|
+    over a stiffness ≥ ~1e-2 N/mm). The retracted run ends at 7e-9 to 9e-9 of the
+    reactions, depending on the BLAS kernel, so one more iteration is possible, which
+    the 12 allowed and the 1e-8 mm (20 times the measured difference) absorb."""
     from solver.newton import NewtonControls, newton_solve
 
     x = helix.natural_state()
@@ -467,7 +516,9 @@ def _solve_step(model, x, n, z):
 
 def test_threaded_element_kernels_give_the_serial_result_bit_for_bit(helix):
     """[solver] threads evaluates element chunks concurrently; the sums are taken in
-    chunk order, so energy, forces and tangent must be identical, not merely close."""
+    chunk order, so energy, forces and tangent must be identical, not merely close:
+    both rods send the same chunks through the same BLAS kernel of this process, and
+    only the order in which the threads finish differs."""
     serial = FERod(helix.rod_mesh, helix.geometry, MATERIAL, chunk=5)
     threaded = FERod(helix.rod_mesh, helix.geometry, MATERIAL, chunk=5, threads=3)
     assert serial.assembly.n_elements > 3 * 5  # several chunks per thread

@@ -572,6 +572,11 @@ def test_energy_balance_along_a_smooth_path():
 
 @pytest.mark.parametrize("predictor", ["linear", "quadratic"])
 def test_resume_reproduces_the_run_bit_for_bit(predictor):
+    """A run started again from one of its records (inside the fold's bisection, and
+    after the snap) delivers the same records. Exact, not to a tolerance: a record
+    carries all the follower's state, so the resumed run repeats the same arithmetic
+    in this process, with its BLAS kernel (another kernel may round the iterates
+    differently in their last bits, which the other tests' tolerances allow for)."""
     m = Truss()
     controls = replace(TRUSS_CONTROLS, predictor=predictor)
     _, full = _run(m, [(0.0, m.h), (0.0, -1.5 * m.h)], controls)

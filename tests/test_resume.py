@@ -4,7 +4,9 @@ A small helix on a linear (hex8) mesh is stretched and turned a little: about 20
 the real solver, so the kills land in every phase of a step (assembly, Newton, the writes
 of history, frames and checkpoint). The resumed history must equal the uninterrupted one
 to 1e-10 relative: the resumed run repeats the same arithmetic from the checkpoint, so
-only the last bits of the direct solver may differ.
+only the last bits of the direct solver may differ. Both runs are subprocesses of the
+test, with its BLAS kernel: a comparison across machines would need Newton's tolerance
+(1e-8 of the reactions) instead.
 """
 
 import os
@@ -183,7 +185,9 @@ def test_history_has_the_contact_gap(reference):
 
 
 def test_resume_of_a_history_written_before_the_contact_gap(reference, tmp_path):
-    # an older version's history.csv has no contact_gap column: --resume upgrades it
+    # an older version's history.csv has no contact_gap column: --resume upgrades it.
+    # The torques compare exactly: the run had finished, so the resume solves nothing
+    # and the rows are the reference's own, read back from their 17 significant digits
     import shutil
 
     case, ref = reference
@@ -204,6 +208,12 @@ def test_resume_of_a_history_written_before_the_contact_gap(reference, tmp_path)
 
 
 def test_two_runs_give_identical_histories(reference, tmp_path):
+    """Determinism: the same case solved twice writes the same bytes. Exact, because both
+    solves run here, with one BLAS kernel (the processes inherit this one's environment),
+    and repeat the same arithmetic: SuperLU (the case's linear_solver), element sums in
+    chunk order, OpenBLAS's work split among its threads alike for the same sizes.
+    Another machine's kernel rounds differently; the other tests' tolerances are for
+    that."""
     case, _ = reference
     again = make_case(tmp_path / "again")
     proc = subprocess.run(solve_cmd(again), capture_output=True, text=True, timeout=600)

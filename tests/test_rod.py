@@ -152,7 +152,9 @@ def test_vectorised_derivatives_match_finite_differences_on_deformed_helices():
 
 def test_one_state_cache_is_consistent():
     """energy/gradient/hessian are cached on the last x: a new x, an x changed in place
-    and the returned arrays changed by the caller must not give stale values."""
+    and the returned arrays changed by the caller must not give stale values. Compared
+    exactly: a fresh rod repeats the same arithmetic on the same x in this process, so
+    any other bits come from a stale or mixed-up cache."""
     rod = _short_helix(epc=6, coils=1.5)
     rng = np.random.default_rng(4)
     x1 = rod.natural_state() + 0.05 * rng.standard_normal(rod.n_dofs)
