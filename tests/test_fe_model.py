@@ -287,8 +287,9 @@ def test_newton_converges_from_the_linearised_predictor_of_a_clamp_rotation(heli
     Measured with the SkylakeX, Haswell and Sandybridge OpenBLAS kernels, 'auto':
     2.6, 2.5, 8.7e-3, 6.7e-2, 1.1e-7, (1.3 to 3.2)e-10; 'exact': ..., 5.9e-3, 5.7e-6,
     (1.4 to 2.8)e-10. Asserted: 'auto' within 6 iterations, at least 3 fewer than the
-    exact tangent, and its last step above the floor squares the residual or better
-    (1.1e-7 against (6.7e-2)² = 4.5e-3)."""
+    exact tangent, and quadratic convergence on the step before the last (the last one
+    ends at the floor): it squares the residual or better, 6.7e-2 → 1.1e-7 against
+    (6.7e-2)² = 4.5e-3."""
     exact = FERod(helix.rod_mesh, helix.geometry, MATERIAL, tangent="exact")
     # at the natural state 'auto' is the exact tangent: one predictor for both
     x0 = _turn_predictor(helix, 1 / 64)
@@ -307,9 +308,10 @@ def test_section_rotation_update_changes_the_iterates_not_the_equilibrium(helix)
     where the step puts them, and Newton reaches the same equilibrium with it as with
     x + dx (1/64 turn from the linearised predictor; measured: 5 and 4 iterations,
     states equal to 3.9e-10 mm; 1e-8 mm allows for the tolerance's residual 1e-8·|g_c|
-    over a stiffness ≥ ~1e-2 N/mm). The retracted run ends at 7e-9 to 9e-9 of the
-    reactions, depending on the BLAS kernel, so one more iteration is possible, which
-    the 12 allowed and the 1e-8 mm (20 times the measured difference) absorb."""
+    over a stiffness ≥ ~1e-2 N/mm, 20 times the difference measured). The retracted
+    run ends next to the tolerance, at 7e-9 to 9e-9 of the reactions as the BLAS kernel
+    rounds; were it above, newton_solve would take it for round-off (its round-off
+    level is 8.8e-8 of the reactions here), so either way it converges."""
     from solver.newton import NewtonControls, newton_solve
 
     x = helix.natural_state()
