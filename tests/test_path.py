@@ -929,9 +929,14 @@ def test_a_bifurcation_snap_interrupted_during_its_relaxation_resumes_past_it():
     """The column's pitchfork: the relaxation along the critical mode reports its
     constrained minima to the store too (on the coarse fig3 rod it took ~65 min before
     the descent began). Stopped at the first minimum and resumed, the snap starts from
-    it — no relaxation again, fewer saves — and ends in the same buckled state (1e-6 in
-    θ, the tolerance of the pitchfork test above) with the same energy released."""
+    it — no relaxation again, fewer saves — and ends in the same buckled state with the
+    same energy released. Same state: both on the exact buckled branch to 2e-5 in θ, the
+    pitchfork test's bound at the snap, where the stiffness is 1.5e-3 N/rad (measured
+    1.5e-6 and 2.2e-6). Not to each other by less: they are 7e-7 apart, and the
+    descents take different iterates; with every solve perturbed by 1e-11 of itself
+    they ended 2.1e-6 apart."""
     m = Column()
+    _, _, theta, _ = column_exact(m)
     controls = PathControls(initial_step=0.05, min_step=1e-6, max_step=0.1,
                             locate_tolerance=1e-4)
     waypoints = [(0.0, 0.0), (0.0, 1.0)]
@@ -956,7 +961,7 @@ def test_a_bifurcation_snap_interrupted_during_its_relaxation_resumes_past_it():
                 linear_solver="superlu", descent_store=store)
     again = rest[0]
     assert (again.step, again.event, again.z) == (ev.step, ev.event, ev.z)
-    assert abs(again.x[0] - ev.x[0]) < 1e-6
+    assert abs(again.x[0] - theta(ev.z)) < 2e-5 and abs(ev.x[0] - theta(ev.z)) < 2e-5
     assert again.event_info["energy_released"] == pytest.approx(
         ev.event_info["energy_released"], abs=1e-11)
     assert store.saves < full_store.saves - 1
