@@ -2,10 +2,10 @@
 
 - :func:`linearise` — the tangent of a converged state, split and factorised once, with
   the lowest eigenpairs of H_ff. The same factor serves the stability test (shift-invert
-  Lanczos at σ = 0) and the predictor of the next load step (solver/path.py).
+  Lanczos at σ = 0) and the predictor of the next load step (solver/predictor.py).
 - :func:`snap_to_stable` — leave an unstable state along its critical mode (following
   the constrained minima at growing mode amplitude) and descend the energy
-  (solver.newton.minimize_energy) to a stable equilibrium at the same (n, z).
+  (solver.descent.minimize_energy) to a stable equilibrium at the same (n, z).
 - :func:`classify_event` — 'injection', 'absorption' or 'snap' from the perversion counts.
 
 A state is stable when the lowest eigenvalue of the free-free tangent H_ff is positive
@@ -16,22 +16,17 @@ from __future__ import annotations
 
 import math
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from solver.constrained import constrained_minimum
+from solver.descent import minimize_energy
 from solver.linear import Factor, factorize
-from solver.newton import (
-    FreeBlocks,
-    NewtonControls,
-    NewtonResult,
-    constrained_minimum,
-    minimize_energy,
-    residual_resolution,
-)
+from solver.nonlinear import FreeBlocks, NewtonControls, NewtonResult, residual_resolution
 
 __all__ = [
     "Linearisation",
@@ -203,7 +198,7 @@ class SnapOutcome:
 
 #: the relaxation along the critical mode hands over to the descent once the constrained
 #: minimum is this many times further from equilibrium (‖g_f‖ = |μ|·|mode|) than the
-#: solvers resolve (solver.newton.residual_resolution). Why a force and not an energy
+#: solvers resolve (solver.nonlinear.residual_resolution). Why a force and not an energy
 #: drop: next to a bifurcation of the 3D ci rod the critical eigenvalue is ~1e-9 N/mm,
 #: and at a mode amplitude of 0.5 mm (energy drop 1e-8·E) the restoring force was still
 #: below the round-off level of the forces (~1.5e-8 N): the descent accepted that state
@@ -346,6 +341,44 @@ def _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
     return res
 
 
+#: descent iterations a seed of a snap may take before it is given up for the descent from
+#: the critical state: a seed in the basin sought converges in tens (see descend_from_seed)
+SEED_ITERATIONS = 200
+
+
+def descend_from_seed(model, seed: np.ndarray, energy_start: float, perversions_before: int,
+                      blocks: FreeBlocks, controls: NewtonControls,
+                      linear_solver: str = "auto", budget: int = SEED_ITERATIONS,
+                      on_progress=None) -> tuple[SnapOutcome | None, int]:
+    """(outcome, iterations) of the energy descent from ``seed``, a start of a snap's
+    descent at the snap's clamps other than the critical state, e.g. the Kirchhoff rod's
+    state beyond the same event carried onto the mesh (kirchhoff.seed). The descent goes
+    through the model's softer stages first, as a snap's does (:func:`_descend`, each
+    with ``budget`` iterations): from the ci rod's seed of its injection 68 iterations in
+    all against 112 on the rod alone, to the same minimum (E = 2.696491576 N·mm; the
+    seed's first iteration already takes E from 29.4 to 2.713, the rest is the crawl
+    along the soft valley where the rod's perversion and the solid's differ).
+
+    The outcome is kept (else None) only if the descent converged within ``budget``
+    iterations to a stable state whose energy is below ``energy_start`` (the energy of
+    the snap's own start at the same clamps: a snap releases energy) and whose number of
+    perversions differs from ``perversions_before``: the seed is meant for the state
+    beyond an event, and a seed that relaxed back to the count before has found the
+    branch the snap leaves. The descent only lowers E from the seed, so what it finds is
+    a minimum of the true rod whatever the seed's own errors."""
+    res = _descend(model, seed, replace(controls, descent_iterations=budget), linear_solver,
+                   blocks, 0.0, None, on_progress)
+    noise = 1e-10 * abs(energy_start)
+    if not (res.converged and res.energy < energy_start - noise):
+        return None, res.iterations
+    if len(model.chirality(res.x).perversions) == perversions_before:
+        return None, res.iterations
+    lin = linearise(model, res.x, blocks, linear_solver, eigen=True)
+    if not lin.stable:
+        return None, res.iterations
+    return SnapOutcome(res.x, res, lin, res.iterations, 0, 1), res.iterations
+
+
 def snap_to_stable(
     model,
     x: np.ndarray,
@@ -368,7 +401,7 @@ def snap_to_stable(
     1. Along the critical ``mode`` (max-norm 1): follow the minima of E constrained to a
        growing mode amplitude ε = amplitude, 2·amplitude, … ≤ max_amplitude (default
        1000·amplitude) while the energy falls, until the state is clearly out of
-       equilibrium (HANDOVER; solver.newton.constrained_minimum), on the side whose
+       equilibrium (HANDOVER; solver.constrained.constrained_minimum), on the side whose
        first constrained minimum is the lower ('+' on a tie: a symmetric bifurcation).
        Why constrained and not a straight move
        x + ε·mode: on the clamped helix the critical mode is soft (λ ~ 1e-8 N/mm against
@@ -376,7 +409,7 @@ def snap_to_stable(
        the stiff stretching modes at second order — the energy rises as ε⁴ beyond
        ε ~ 1e-5 mm, so no finite perturbation along the straight line lowers it, and a
        small one leaves the state inside the residual tolerance.
-    2. From there, the Levenberg–Marquardt descent (solver.newton.minimize_energy) to an
+    2. From there, the Levenberg–Marquardt descent (solver.descent.minimize_energy) to an
        unconstrained minimum; it only lowers E, so it cannot return to the saddle. A
        model with softer stages (``volumetric_continuation``, FERod's) descends through
        them first (:func:`_descend`), kept only where they end below that start.

@@ -1,17 +1,19 @@
 """The whole paper's protocol on the 3D FE rod of cases/ci, end to end.
 
-``helixfem run`` on a copy of cases/ci (3 coils of the paper's section and pitch,
-hex27, 180 elements, 5 475 dofs): mesh, stretch to z/L = 0.82, unwinding from n0 = 3
-to −3 with the stability-aware path follower, the Kirchhoff models, post-processing.
+``helixfem.run`` (the public API) of cases/ci into a new directory, by the gallery's
+example of it (3 coils of the paper's section and pitch, hex27, 180 elements,
+5 475 dofs): mesh, stretch to z/L = 0.82, unwinding from n0 = 3 to −3 with the
+stability-aware path follower, the Kirchhoff models, post-processing; the command line
+is checked on the finished run.
 The run is checked against what issue 5 asks of the fig3 run, on this coarse rod:
 (+) → (+/−) → (−) with exactly one injection and one absorption, the perversion
 travelling monotonically from the turned clamp to the other, the plateau torque against
 the biphasic model, the snaps against the finite Kirchhoff rod of the same case, energy
 balance between snaps, every reported state stable.
 
-This is the suite's one long test (~1 500 Newton iterations on 5 475 dofs; see README,
-Verification): the snaps and the soft stretch past the absorption are what a shorter
-protocol would not have.
+This is the suite's one long test (~1 500 Newton iterations on 5 475 dofs; see
+docs/verification.md): the snaps and the soft stretch past the absorption are what a
+shorter protocol would not have.
 
 Measured (2026-12-13, `helixfem run` on a copy of cases/ci: 187 states, 1 491 Newton
 iterations, the solve 144 s and the whole test 163 s alone on 2 cores; before the snap's
@@ -35,30 +37,40 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_examples import run_example, run_example_in_process
 
+import helixfem
 from postprocess.summary import unwinding_rows
 from postprocess.tables import read_table
 
 CASE = Path(__file__).resolve().parents[1] / "cases" / "ci"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 @pytest.fixture(scope="module")
-def ci_run(tmp_path_factory):
-    """The finished run's directory, summary.json and history. HELIXFEM_CI_RUN names the
-    directory of an earlier `helixfem run` of cases/ci to check instead of running it
-    again (when working on these checks)."""
-    import json
-
+def ci_result(tmp_path_factory):
+    """The finished run as ``helixfem.run`` returns it. The run is the gallery's ci
+    example (examples/plot_4_ci_unwinding.py: ``helixfem.run`` of cases/ci, with a few
+    checks of its own), run in this process into a fresh HELIXFEM_EXAMPLES_DIR/ci —
+    where .ci/run leaves it for the documentation's gallery, which reads it back — or
+    into a temporary folder. HELIXFEM_CI_RUN names the directory of an earlier run of
+    cases/ci to check instead of running it again (when working on these checks)."""
     reuse = os.environ.get("HELIXFEM_CI_RUN")
     if reuse:
-        case_dir = Path(reuse)
-    else:
-        case_dir = tmp_path_factory.mktemp("ci") / "ci"
-        case_dir.mkdir()
-        shutil.copy(CASE / "case.toml", case_dir / "case.toml")
-        proc = subprocess.run([sys.executable, "-m", "helixfem", "run", str(case_dir)],
-                              capture_output=True, text=True, timeout=3600)
-        assert proc.returncode == 0, proc.stderr[-4000:]
+        return helixfem.open_results(reuse)
+    examples_dir = Path(os.environ.get("HELIXFEM_EXAMPLES_DIR")
+                        or tmp_path_factory.mktemp("examples"))
+    shutil.rmtree(examples_dir / "ci", ignore_errors=True)  # it would read that one back
+    example = run_example_in_process(EXAMPLES / "plot_4_ci_unwinding.py", examples_dir)
+    return example["result"]
+
+
+@pytest.fixture(scope="module")
+def ci_run(ci_result):
+    """The finished run's directory, summary.json and history, read from the files."""
+    import json
+
+    case_dir = ci_result.directory
     summary = json.loads((case_dir / "results" / "summary.json").read_text())
     history = read_table(case_dir / "results" / "history.csv")
     return case_dir, summary, history
@@ -115,6 +127,25 @@ def test_ci_injection_snap_matches_the_rod_model(ci_run):
     assert fe["energy_released"] == pytest.approx(rod["energy_released"], rel=0.3)
     biphasic = summary["models"]["biphasic"]["injection"]["n"]
     assert fe["n"] < biphasic - 0.5
+
+
+def test_ci_injection_descends_from_the_kirchhoff_rods_seed(ci_run):
+    """The injection's descent starts from the Kirchhoff rod's state beyond its own
+    injection carried onto the mesh ([solver] snap_seed = 'rod', kirchhoff.seed), and
+    that start is kept: the descent from it ends stable with one perversion and below
+    the critical state's energy (solver.stability.descend_from_seed; the physics of the
+    state reached is the test above). It takes far fewer iterations than the descent
+    from the critical state: 68 against 162 on this rod (benchmarks/snap_descent.py
+    seed); the bound 120 fails without the seed."""
+    import json
+
+    run, _, _ = ci_run
+    solve = json.loads((run / "results" / "solve.json").read_text(encoding="utf-8"))
+    (injection,) = [e for e in solve["events"] if e["event"] == "injection"]
+    assert injection["seed"] == "kept"
+    assert injection["perversions_before"] == 0 and injection["perversions_after"] == 1
+    assert injection["energy_released"] > 0
+    assert injection["descent_iterations"] < 120
 
 
 def test_ci_absorption_matches_the_rod_model(ci_run):
@@ -186,3 +217,56 @@ def test_compare_of_the_ci_run_reads_what_its_summary_says(ci_run, tmp_path):
     # the plateau against the biphasic model on the FE's own stretch of n: within the 5 %
     # of the issue's check, as the plateau mean is
     assert abs(float(row["plateau_fe_vs_biphasic_same_n"])) < 0.05
+
+
+def test_the_api_result_holds_what_the_run_wrote(ci_result, ci_run):
+    """helixfem.run's Result is the directory's files read back: the history column by
+    column, its event rows, summary.json, the Kirchhoff tables; open_results reads the
+    same from the directory alone."""
+    case_dir, summary, h = ci_run
+    again = helixfem.open_results(case_dir)
+    for result in (ci_result, again):
+        assert result.directory == case_dir
+        assert result.case == helixfem.load_case(CASE)
+        assert set(result.history) == set(h)
+        for name, column in h.items():
+            np.testing.assert_array_equal(result.history[name], column, err_msg=name)
+        assert result.summary == summary
+        # the event rows as written (summary.json counts the settled events of those)
+        rows = np.flatnonzero(np.asarray(h["event"], dtype=str) != "")
+        assert [e["step"] for e in result.events] == list(h["step"][rows])
+        assert [e["event"] for e in result.events] == list(h["event"][rows])
+        fe = summary["models"]["fe"]
+        for kind in ("injection", "absorption"):
+            assert fe[kind]["n"] in [e["n"] for e in result.events if e["event"] == kind]
+        for model in ("rod", "biphasic"):
+            table = read_table(case_dir / "results" / f"{model}.csv")
+            np.testing.assert_array_equal(getattr(result, model)["torque"], table["torque"])
+        assert result.solution_pvd == case_dir / "results" / "solution.pvd"
+        assert result.solve["completed"] is True
+
+
+def test_the_command_refuses_to_replace_the_finished_run(ci_run):
+    """`helixfem solve` on the API's finished run: exit status 2 with one line naming
+    --resume and --overwrite, and the history untouched."""
+    case_dir, _, _ = ci_run
+    before = (case_dir / "results" / "history.csv").read_bytes()
+    proc = subprocess.run([sys.executable, "-m", "helixfem", "solve", str(case_dir)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    assert "--resume" in proc.stderr and "--overwrite" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert (case_dir / "results" / "history.csv").read_bytes() == before
+
+
+def test_the_solution_pvd_example_reads_the_run(ci_run, tmp_path):
+    """The gallery's example that opens results/solution.pvd with pyvista, on this run:
+    its checks (the frame's field data against the history row, the clamps' kinematics,
+    the handedness along the rod against α and the perversion) pass."""
+    case_dir, _, _ = ci_run
+    examples_dir = case_dir.parent
+    if case_dir.name != "ci":  # a run named otherwise (HELIXFEM_CI_RUN): link it as ci
+        examples_dir = tmp_path
+        (tmp_path / "ci").symlink_to(case_dir, target_is_directory=True)
+    proc = run_example(EXAMPLES / "plot_5_solution_pvd.py", examples_dir)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
