@@ -2,18 +2,26 @@
 
 scikit-fem supplies the reference geometry: the mesh, the scalar basis with the shape
 function gradients dN/dX at the quadrature points, the quadrature weights times the
-Jacobian (dV) and the element-to-node maps. Everything constitutive is then done in
-numpy, batched over all elements and quadrature points (einsum / stacked matmul, in
-chunks of elements to bound memory), never with scikit-fem's per-basis-pair forms,
-which cost 160 s per tangent on the paper's rod (docs/design-notes.md).
+Jacobian (dV) and the element-to-node maps. Everything constitutive is then done by
+the element kernels below, over all elements and quadrature points at once, never with
+scikit-fem's per-basis-pair forms, which cost 160 s per tangent on the paper's rod
+(docs/design-notes.md).
 
 Dofs are nodal displacements, interleaved: dof 3·node + i is component i (x, y, z) of
-the node's displacement, mm. The sparsity pattern of the tangent is built once (COO →
-CSR once); a precomputed scatter index then sends each element matrix entry to its
-slot in ``csr.data``, so a new tangent costs one ``bincount``.
+the node's displacement, mm. The sparsity pattern of the tangent is built once, from
+the node pattern (which nodes share an element): every pair of nodes that does gives a
+dense 3×3 block, so row 3·n + i of the CSR pattern holds the columns 3·m + k of the
+nodes m in node n's row, in order. An element's entry ((a, i), (b, k)) then sits at
+``indptr[3 n_a + i] + pos3[e, a, b] + k`` in ``csr.data``, with pos3 the (E, A, A) map
+of 3 × the position of node n_b in node n_a's row (8 MB on the paper's rod, against
+72 MB for a per-entry index).
 
-The element kernel :func:`mixed_neo_hookean` evaluates the condensed mixed energy of
-``solver.material`` (energy, internal forces and tangent from one pass).
+Two element kernels evaluate the condensed mixed energy of ``solver.material``
+(energy, internal forces and tangent from one pass): the compiled, fused one of
+``solver.fused_kernel`` (what the FE rod uses; it adds into the global arrays itself,
+colour by colour, see :attr:`HexAssembly.colours`), and the batched numpy reference
+:func:`mixed_neo_hookean` with :func:`evaluate_numpy` (element matrices, then one
+``bincount`` into ``csr.data``), which the tests and benchmarks compare it with.
 """
 
 from __future__ import annotations
@@ -27,7 +35,8 @@ import scipy.sparse as sp
 from solver import material as mat
 
 __all__ = ["ElementResult", "HexAssembly", "contract_tangent",
-           "deformation_gradient", "inverse_3x3", "mixed_neo_hookean"]
+           "deformation_gradient", "evaluate_numpy", "inverse_3x3", "mixed_neo_hookean",
+           "node_pattern"]
 
 # Elements per chunk: bounds the (chunk, Q, 3, 3, 3, 3) tangent and (chunk, 81, 81)
 # intermediates to a few tens of MB for hex27 with 27 quadrature points.
@@ -44,6 +53,42 @@ def _skfem_mesh(points: np.ndarray, cells: np.ndarray, order: int):
     raise ValueError(f"element order {order}: allowed 1 or 2")
 
 
+def node_pattern(cells: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray,
+                                                          np.ndarray]:
+    """The node pattern of a mesh: (node_indptr (N + 1,), node_indices, position (E, A,
+    A)) with node_indices[node_indptr[n]:node_indptr[n + 1]] the nodes sharing an
+    element with node n, sorted, and position[e, a, b] the place of node cells[e, b] in
+    the row of node cells[e, a]."""
+    cells = np.asarray(cells, dtype=np.int64)
+    ne, na = cells.shape
+    keys = (cells[:, :, None] * n_nodes + cells[:, None, :]).ravel()
+    unique, inverse = np.unique(keys, return_inverse=True)
+    rows = unique // n_nodes
+    node_indptr = np.searchsorted(rows, np.arange(n_nodes + 1))
+    row_of_key = np.repeat(cells.ravel(), na)  # the row of each (e, a, b) key
+    position = (inverse.reshape(-1) - node_indptr[row_of_key]).reshape(ne, na, na)
+    return node_indptr, unique % n_nodes, position
+
+
+def dof_pattern(node_indptr: np.ndarray, node_indices: np.ndarray, position: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The CSR pattern (indptr, indices) of the interleaved 3-dof-per-node matrix whose
+    node blocks are dense 3×3 on the node pattern, and pos3 = 3·position, the element
+    map of the module docstring. int32 indices (PARDISO's) while nnz < 2³¹."""
+    n_nodes = node_indptr.size - 1
+    degree = np.diff(node_indptr)
+    nnz = 9 * int(node_indptr[-1])
+    dtype = np.int32 if nnz < 2**31 else np.int64
+    # row 3n + i starts after the 9·deg entries of the nodes before n and i rows of 3·deg
+    starts = (9 * node_indptr[:-1, None] + 3 * degree[:, None] * np.arange(3)).ravel()
+    indptr = np.append(starts, nnz).astype(dtype)
+    block_columns = (3 * node_indices[:, None] + np.arange(3)).ravel()  # per node row
+    row = np.repeat(np.arange(3 * n_nodes), 3 * np.repeat(degree, 3))
+    offset = np.arange(nnz) - indptr[row]
+    indices = block_columns[3 * node_indptr[row // 3] + offset].astype(dtype)
+    return indptr, indices, (3 * position).astype(dtype)
+
+
 class HexAssembly:
     """Reference geometry, dof maps and the fixed sparsity pattern of a hex mesh.
 
@@ -52,9 +97,12 @@ class HexAssembly:
     5 for hex27 → 27 points). ``skfem_mesh`` may be passed when the mesher already made
     one; its element e must be cell e (checked node by node).
 
-    Attributes: grad (E, Q, A, 3) dN_a/dX_J, 1/mm; dV (E, Q) quadrature weight × det
-    dX/dξ, mm³; parent (3, Q) quadrature points in [0, 1]³; element_dofs (E, 3A);
-    n_dofs; indptr/indices of the CSR pattern; scatter (E·3A·3A,) slot in csr.data.
+    Attributes: grad (E, Q, A, 3) dN_a/dX_J, 1/mm, and the same laid out gradT (E, A,
+    3, Q) (quadrature index innermost, for the compiled kernel); dV (E, Q) quadrature
+    weight × det dX/dξ, mm³; parent (3, Q) quadrature points in [0, 1]³; element_dofs
+    (E, 3A); n_dofs; indptr/indices of the CSR pattern (nnz entries), pos3 (E, A, A)
+    its element map (module docstring); colour_ptr/colour_elements: the element colours
+    (:attr:`colours`) as a CSR list of the elements of each colour.
     """
 
     def __init__(self, points, cells, order, intorder=0, skfem_mesh=None,
@@ -88,36 +136,65 @@ class HexAssembly:
                 f"{bad.size} elements have a reference Jacobian of the wrong sign or zero "
                 f"(first: {bad[:5].tolist()}): inverted or misnumbered nodes"
             )
-        self.grad = np.ascontiguousarray(
-            np.stack([b[0].grad for b in basis.basis]).transpose(2, 3, 0, 1)
-        )  # (E, Q, A, 3)
+        grads = np.stack([b[0].grad for b in basis.basis])  # (A, 3, E, Q)
+        self.grad = np.ascontiguousarray(grads.transpose(2, 3, 0, 1))  # (E, Q, A, 3)
+        self.gradT = np.ascontiguousarray(grads.transpose(2, 0, 1, 3))  # (E, A, 3, Q)
         self.dV = np.ascontiguousarray(basis.dx)  # (E, Q)
         ne, nq, na = self.grad.shape[:3]
-        # the same gradients laid out (E, A, Q·3) for the Gram matrix of the stiffness
-        self.grad_aqj = np.ascontiguousarray(self.grad.transpose(0, 2, 1, 3).reshape(ne, na, -1))
         self.parent = np.asarray(basis.X)
         self.n_elements, self.n_quadrature, self.n_local_nodes = ne, nq, na
         self.n_nodes = points.shape[0]
         self.n_dofs = 3 * self.n_nodes
-        self.cells = cells
+        self.cells = np.ascontiguousarray(cells)
         self.element_dofs = (3 * cells[:, :, None] + np.arange(3)).reshape(cells.shape[0], -1)
-        self._build_pattern()
+        self.indptr, self.indices, self.pos3 = dof_pattern(*node_pattern(self.cells,
+                                                                         self.n_nodes))
+        self.nnz = self.indices.size
+        self._grad_aqj = None
+        self._scatter = None
+        self._colours()
+
+    @property
+    def grad_aqj(self) -> np.ndarray:
+        """The gradients laid out (E, A, Q·3), for the numpy kernel's Gram matrix of the
+        stiffness (made on first use)."""
+        if self._grad_aqj is None:
+            ne, na = self.n_elements, self.n_local_nodes
+            self._grad_aqj = np.ascontiguousarray(
+                self.grad.transpose(0, 2, 1, 3).reshape(ne, na, -1))
+        return self._grad_aqj
+
+    @property
+    def scatter(self) -> np.ndarray:
+        """Slot in csr.data of every element matrix entry, (E·3A·3A,) in the order of
+        (E, 3A, 3A) (the numpy path's ``bincount``; made on first use)."""
+        if self._scatter is None:
+            rows = self.indptr[3 * self.cells[:, :, None] + np.arange(3)]  # (E, A, 3)
+            slots = (rows[:, :, :, None, None] + self.pos3[:, :, None, :, None]
+                     + np.arange(3, dtype=self.indptr.dtype))
+            self._scatter = slots.reshape(-1)
+        return self._scatter
+
+    @property
+    def colours(self) -> np.ndarray:
+        """Colour of each element (E,): elements sharing a node have different colours
+        (greedy, in element order), so the elements of one colour can add into the
+        global arrays concurrently without two of them touching one entry."""
+        return self._colour
+
+    def _colours(self) -> None:
+        from solver.fused_kernel import greedy_colours
+
+        self._colour = greedy_colours(self.cells, self.n_nodes)
+        order = np.argsort(self._colour, kind="stable")
+        counts = np.bincount(self._colour)
+        self.colour_elements = order.astype(np.int64)
+        self.colour_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 
     @property
     def volume(self) -> float:
         """Reference volume of the mesh, mm³."""
         return float(self.dV.sum())
-
-    def _build_pattern(self) -> None:
-        ed = self.element_dofs
-        keys = (ed[:, :, None] * self.n_dofs + ed[:, None, :]).ravel()
-        uniq, inverse = np.unique(keys, return_inverse=True)
-        rows = uniq // self.n_dofs
-        self.indices = (uniq % self.n_dofs).astype(np.int32)
-        self.indptr = np.searchsorted(rows, np.arange(self.n_dofs + 1)).astype(np.int32)
-        dtype = np.int32 if uniq.size < 2**31 else np.int64
-        self.scatter = inverse.astype(dtype).reshape(-1)
-        self.nnz = uniq.size
 
     def gather(self, u: np.ndarray) -> np.ndarray:
         """Element displacements (E, A, 3) from the dof vector u (n_dofs,), mm."""
@@ -129,8 +206,16 @@ class HexAssembly:
 
     def assemble_matrix(self, ke: np.ndarray) -> sp.csr_matrix:
         """Global CSR matrix from element matrices (E, 3A, 3A), on the fixed pattern."""
-        data = np.bincount(self.scatter, weights=ke.ravel(), minlength=self.nnz)
-        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_dofs,) * 2)
+        return self.csr(np.bincount(self.scatter, weights=ke.ravel(), minlength=self.nnz))
+
+    def csr(self, data: np.ndarray) -> sp.csr_matrix:
+        """The CSR matrix with values ``data`` (nnz,) on the fixed pattern, flagged
+        canonical (sorted, no duplicates: true by construction), which spares its users
+        scipy's O(nnz) check."""
+        m = sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_dofs,) * 2)
+        m.has_sorted_indices = True
+        m.has_canonical_format = True
+        return m
 
     def chunks(self):
         """Slices of at most ``chunk`` elements covering all elements."""
@@ -264,6 +349,45 @@ def mixed_neo_hookean(law: mat.NeoHookean, grad: np.ndarray, dV: np.ndarray,
         for i in range(3):
             K5[:, :, i, :, i] += S
     return ElementResult(energy, force, K, admissible, max_pressure)
+
+
+def evaluate_numpy(assembly: HexAssembly, law: mat.NeoHookean, modes: np.ndarray,
+                   mass_inv: np.ndarray, u: np.ndarray, level: int,
+                   pressure_geometric: bool = True, map_chunks=map) -> dict:
+    """The numpy reference of ``solver.fused_kernel.evaluate`` (same arguments and
+    result): :func:`mixed_neo_hookean` over the element chunks, then the element
+    vectors and matrices summed into the global ones. ``map_chunks(fn, chunks)``: the
+    map that runs the chunks (FERod passes a thread pool's); the sums are taken in chunk
+    order whatever runs them."""
+    a = assembly
+    ue = a.gather(np.asarray(u, dtype=float))
+    force = np.empty((a.n_elements, 3 * a.n_local_nodes)) if level >= 1 else None
+    stiff = (np.empty((a.n_elements, 3 * a.n_local_nodes, 3 * a.n_local_nodes))
+             if level >= 2 else None)
+
+    def kernel(sl):
+        return sl, mixed_neo_hookean(
+            law, a.grad[sl], a.dV[sl], modes, mass_inv[sl], ue[sl],
+            want_force=level >= 1, want_stiffness=level >= 2, grad_aqj=a.grad_aqj[sl],
+            pressure_geometric=pressure_geometric,
+            stiffness_out=stiff[sl] if level >= 2 else None)
+
+    energy, admissible, max_pressure = 0.0, True, 0.0
+    for sl, r in map_chunks(kernel, list(a.chunks())):
+        energy += float(r.energy.sum())
+        admissible &= r.admissible
+        max_pressure = max(max_pressure, r.max_pressure)
+        if level >= 1:
+            force[sl] = r.force
+    out = {"level": level, "energy": energy if admissible else math.inf,
+           "admissible": admissible, "max_pressure": max_pressure}
+    if not math.isfinite(out["energy"]):
+        out["energy"] = math.inf
+    if level >= 1:
+        out["gradient"] = a.assemble_vector(force)
+    if level >= 2:
+        out["hessian"] = a.assemble_matrix(stiff)
+    return out
 
 
 def contract_tangent(grad: np.ndarray, D: np.ndarray) -> np.ndarray:

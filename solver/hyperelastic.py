@@ -7,7 +7,8 @@ energy of ``solver.material``::
     Π(u) = Σ_e [ ∫_e μ/2 (J^{-2/3} I1 − 3) dV + (K/2) ∫_e (Π_h(J − 1))² dV ]
 
 (Π_h: element L2 projection on P1 pressures for hex27, P0 for hex8), with its exact
-gradient (N) and Hessian (N/mm), assembled by ``solver.assembly``.
+gradient (N) and Hessian (N/mm), assembled by the compiled element kernel of
+``solver.fused_kernel`` on the pattern of ``solver.assembly``.
 
 Newton far from equilibrium. A load step on the nearly incompressible rod starts from
 a predictor whose element pressures are far too large: the linearised response to a
@@ -50,7 +51,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from solver import assembly as asm
-from solver import chart
+from solver import chart, fused_kernel
 from solver import material as mat
 from solver.model import Chirality, Loads
 
@@ -68,6 +69,10 @@ class FERod:
     point, so a path follower can cut its step. The last evaluation is cached, so
     energy/gradient/hessian at the same x cost one assembly.
 
+    kernel: 'numba' (default), the compiled element kernel of ``solver.fused_kernel``,
+    or 'numpy', the batched numpy reference of ``solver.assembly`` (for comparisons:
+    the same results to round-off, 3–5 times slower on the paper's rod).
+
     tangent: 'auto' (default) or 'exact', see the module docstring; exact_below: the
     relative free residual, pressure_below: the max |p_h|/μ, below either of which
     'auto' returns the exact Hessian. softest_bulk_ratio: K/μ of the first softer rod
@@ -78,14 +83,19 @@ class FERod:
     def __init__(self, rod_mesh, geometry, material, quadrature_order: int = 0,
                  chunk: int = asm.DEFAULT_CHUNK, skfem_mesh=None, tangent: str = "auto",
                  exact_below: float = 1e-2, pressure_below: float = 2.0, threads: int = 1,
-                 softest_bulk_ratio: float = 200.0):
+                 softest_bulk_ratio: float = 200.0, kernel: str = "numba"):
         self.rod_mesh = rod_mesh
         self.softest_bulk_ratio = float(softest_bulk_ratio)
-        # element chunks evaluated by this many threads (numpy's kernels release the
-        # GIL). The sums are taken in chunk order, so the same chunks give the same bits
-        # on any number of threads; with threads > 1 the chunk is capped so that every
-        # thread has one, which can change the last bits against threads = 1.
+        # the compiled kernel's threads (numba's, capped at its pool: the cores), each
+        # colour of elements shared among them, so the result has the same bits on any
+        # number. The numpy reference runs element chunks on this many threads (its
+        # kernels release the GIL), summed in chunk order; there, with threads > 1 the
+        # chunk is capped so that every thread has one, which can change the last bits
+        # against threads = 1.
         self.threads = max(int(threads), 1)
+        if kernel not in ("numba", "numpy"):
+            raise ValueError(f"kernel '{kernel}': allowed 'numba', 'numpy'")
+        self.kernel = kernel
         self._pool = None
         self.geometry = geometry
         self.material = material
@@ -247,35 +257,13 @@ class FERod:
             small = self._evaluate(x, 0)["max_pressure"] <= (self.pressure_below
                                                               * self.law.shear_modulus)
             geometric = small or self.near_equilibrium(x, self._evaluate(x, 1)["gradient"])
-        a = self.assembly
-        ue = a.gather(x)
-        energy = 0.0
-        force = np.empty((a.n_elements, 3 * a.n_local_nodes)) if level >= 1 else None
-        stiff = (np.empty((a.n_elements, 3 * a.n_local_nodes, 3 * a.n_local_nodes))
-                 if level >= 2 else None)
-        admissible = True
-        max_pressure = 0.0
-        def kernel(sl):
-            return sl, asm.mixed_neo_hookean(
-                self.law, a.grad[sl], a.dV[sl], self.modes, self.mass_inv[sl], ue[sl],
-                want_force=level >= 1, want_stiffness=level >= 2, grad_aqj=a.grad_aqj[sl],
-                pressure_geometric=geometric,
-                stiffness_out=stiff[sl] if level >= 2 else None)
-
-        for sl, r in self._map(kernel, list(a.chunks())):
-            energy += float(r.energy.sum())
-            admissible &= r.admissible
-            max_pressure = max(max_pressure, r.max_pressure)
-            if level >= 1:
-                force[sl] = r.force
-        out = {"level": level, "energy": energy if admissible else math.inf,
-               "admissible": admissible, "max_pressure": max_pressure}
-        if not math.isfinite(out["energy"]):
-            out["energy"] = math.inf
-        if level >= 1:
-            out["gradient"] = a.assemble_vector(force)
+        if self.kernel == "numba":
+            out = fused_kernel.evaluate(self.assembly, self.law, self.modes, self.mass_inv, x,
+                                        level, geometric, threads=self.threads)
+        else:
+            out = asm.evaluate_numpy(self.assembly, self.law, self.modes, self.mass_inv, x,
+                                     level, geometric, map_chunks=self._map)
         if level >= 2:
-            out["hessian"] = a.assemble_matrix(stiff)
             out["exact_hessian"] = geometric
         self._cache_x = x.copy()
         self._cache = out
