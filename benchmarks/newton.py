@@ -1,6 +1,8 @@
 """Timings and a mesh-convergence study of the 3D FE rod (issue 4). Prints figures only.
 
-    python benchmarks/newton.py assembly      # one energy+gradient+tangent, vs FElupe
+    python benchmarks/newton.py assembly [--rounds 5] [--felupe-rounds 3]
+        Energy, gradient, tangent per call: the numpy reference kernel, the compiled one
+        (1, 2 threads), FElupe; the kernel's compile time; one Newton iteration old/new.
     python benchmarks/newton.py linear        # one factorise+solve per sparse solver
     python benchmarks/newton.py floor         # Newton's residual floor at K = 5000 μ
     python benchmarks/newton.py convergence   # M, T at (n0, 0.82 L) on 3+ meshes
@@ -34,23 +36,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from casemodel.case import MeshSpec, default_case  # noqa: E402
 from mesh.helix import build_rod_mesh  # noqa: E402
 from solver.hyperelastic import FERod  # noqa: E402
-from solver.material import NeoHookean  # noqa: E402
 from solver.model import free_dofs  # noqa: E402
 
 
 def _load() -> str:
     return "load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
-
-
-def _best(fn, repeat=3):
-    """Best wall time of ``repeat`` calls (the least disturbed by other jobs), s."""
-    times = []
-    out = None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return min(times), out
 
 
 def paper_rod(spec: MeshSpec | None = None):
@@ -75,47 +65,66 @@ def _skfem_to_vtk27() -> np.ndarray:
     return np.array([int(np.flatnonzero(np.all(np.isclose(sk, p), axis=1))[0]) for p in fe])
 
 
-def bench_assembly(args):
-    case, rod, t_mesh, t_setup = paper_rod()
-    a = rod.assembly
-    print(f"paper rod, MeshSpec defaults: {a.n_elements} hex27, {rod.n_dofs} dofs, "
-          f"{a.n_quadrature} Gauss points per element, {a.nnz} nonzeros")
-    print(f"mesh {t_mesh:.2f} s, FERod setup (basis, pattern, scatter) {t_setup:.2f} s  "
-          f"[{_load()}]")
-    rng = np.random.default_rng(0)
-    u = 1e-3 * rng.standard_normal(rod.n_dofs)
-    k = iter(range(1000))
+def _median_interleaved(calls: dict, rounds: dict) -> dict:
+    """Median wall seconds of each call: one warm-up round, then ``rounds[name]``
+    rounds in which every call still due runs once, in turn (A B C A B C …), so that a
+    drift of the shared machine's load reaches all of them alike."""
+    times = {name: [] for name in calls}
+    for r in range(max(rounds.values()) + 1):
+        for name, fn in calls.items():
+            if r > rounds[name]:
+                continue
+            t = time.perf_counter()
+            fn()
+            if r > 0:  # round 0 is the warm-up
+                times[name].append(time.perf_counter() - t)
+    return {name: float(np.median(v)) for name, v in times.items()}
 
-    def fresh():  # a new x each call, so the model's cache never answers
-        return u + next(k) * 1e-12
 
-    t_e, _ = _best(lambda: rod.energy(fresh()))
-    t_eg, _ = _best(lambda: rod.energy_gradient(fresh()))
-    t_egh, _ = _best(lambda: rod.energy_gradient_hessian(fresh()))
-    print(f"FERod energy {t_e:.3f} s, energy+gradient {t_eg:.3f} s, "
-          f"energy+gradient+tangent {t_egh:.3f} s (best of 3)  [{_load()}]")
-    from solver import assembly as asm
+_COMPILE_PROBE = """
+import json, time
+import numpy as np
+from helixfem.case import Geometry, Material, MeshSpec
+from mesh.helix import build_rod_mesh
+from solver.hyperelastic import FERod
+g = Geometry(radius=2.0, pitch=3.0, thickness=1.0, coils=1.0)
+mesh = build_rod_mesh(g, MeshSpec(core_divisions=1, ring_divisions=1, elements_per_coil=6))
+t = time.perf_counter(); rod = FERod(mesh, g, Material()); setup = time.perf_counter() - t
+u = 1e-3 * np.ones(rod.n_dofs)
+t = time.perf_counter(); rod.hessian(u); first = time.perf_counter() - t
+t = time.perf_counter(); rod.hessian(2 * u); second = time.perf_counter() - t
+print(json.dumps({"setup": setup, "first": first, "second": second}))
+"""
 
-    ue = a.gather(u)
-    stiff = np.empty((a.n_elements, 3 * a.n_local_nodes, 3 * a.n_local_nodes))
 
-    def element_tangents():
-        for sl in a.chunks():
-            asm.mixed_neo_hookean(rod.law, a.grad[sl], a.dV[sl], rod.modes,
-                                  rod.mass_inv[sl], ue[sl], want_stiffness=True,
-                                  grad_aqj=a.grad_aqj[sl], stiffness_out=stiff[sl])
+def _compile_seconds() -> list[dict]:
+    """The kernel's first call in a new process with an empty numba cache (compiled),
+    then in another process with that cache (loaded), on a 30-element rod: FERod's
+    setup (it colours the elements with a compiled function), the first tangent, a
+    second one."""
+    import json
+    import subprocess
+    import tempfile
 
-    t_k, _ = _best(element_tangents)
-    t_a, _ = _best(lambda: a.assemble_matrix(stiff))
-    print(f"of which the element kernels (forces and tangents) {t_k:.3f} s, the CSR "
-          f"assembly of their {stiff.size / 1e6:.1f} M entries {t_a:.3f} s (best of 3)  "
-          f"[{_load()}]")
+    root = Path(__file__).resolve().parents[1]
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": str(root)}
+        for _ in range(2):
+            run = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], env=env, cwd=root,
+                                 capture_output=True, text=True, check=True)
+            out.append(json.loads(run.stdout.splitlines()[-1]))
+    return out
 
+
+def _felupe_calls(rod, u):
+    """FElupe's energy, gradient and gradient+tangent of its displacement NeoHooke on
+    the same mesh, quadrature and u (its serial and its parallel=True assembly), or {}
+    without FElupe."""
     try:
         import felupe as fe
     except ImportError:
-        print("FElupe not installed: no comparison")
-        return
+        return {}, None
     perm = _skfem_to_vtk27()
     mesh = fe.Mesh(rod.reference.copy(), rod.rod_mesh.cells[:, perm].copy(), "hexahedron27")
     region = fe.RegionTriQuadraticHexahedron(mesh)
@@ -124,28 +133,159 @@ def bench_assembly(args):
     solid = fe.SolidBody(umat, field)
     field[0].values[:] = u.reshape(-1, 3)
 
-    def felupe_tangent():
-        solid.assemble.vector(field)
-        return solid.assemble.matrix(field)
+    def energy():
+        F = field.extract()
+        return float((umat.function(F)[0] * region.dV).sum())
 
-    felupe_tangent()  # first call builds FElupe's caches (docs/design-notes.md quotes the second)
-    t_fe, _ = _best(felupe_tangent)
-    print(f"FElupe {fe.__version__} NeoHooke (displacement, {region.quadrature.npoints} "
-          f"points) gradient+tangent {t_fe:.3f} s (best of 3, after a first call)  "
+    def tangent(parallel):
+        solid.assemble.vector(field, parallel=parallel)
+        return solid.assemble.matrix(field, parallel=parallel)
+
+    calls = {}
+    for name, parallel in (("FElupe", False), ("FElupe parallel", True)):
+        calls[name] = {"energy": energy,
+                       "gradient": lambda p=parallel: solid.assemble.vector(field, parallel=p),
+                       "tangent": lambda p=parallel: tangent(p)}
+    label = (f"FElupe {fe.__version__} NeoHooke (displacement-based, "
+             f"{region.quadrature.npoints} points)")
+    return calls, (label, fe, field)
+
+
+def _newton_state(rod, case):
+    """The linearised response of the natural state to z0 → z0 + 1 mm (as bench_linear):
+    a stretched state whose free-free tangent is positive definite."""
+    import scipy.sparse.linalg as spla
+
+    f = free_dofs(rod)
+    x = rod.natural_state()
+    _, grad, H = rod.energy_gradient_hessian(x)
+    dc = rod.clamp_values(case.geometry.coils, case.geometry.z0 + 1.0)
+    cl = rod.clamped
+    x[f] = spla.splu(H[f][:, f].tocsc()).solve(-(grad[f] + H[f][:, cl] @ dc))
+    x[cl] = dc
+    return x
+
+
+def _newton_iteration(rod, blocks, solver, x) -> dict:
+    """One Newton iteration's linear algebra at x, seconds per part: the tangent pass
+    (energy, gradient, tangent), the free-free split, the factorisation, the solve."""
+    seconds = {}
+    t = time.perf_counter()
+    _, g, h = rod.energy_gradient_hessian(x)
+    seconds["tangent"] = time.perf_counter() - t
+    t = time.perf_counter()
+    h_ff, _ = blocks.split(h)
+    seconds["split"] = time.perf_counter() - t
+    t = time.perf_counter()
+    factor = solver.factorize(h_ff)
+    seconds["factorise"] = time.perf_counter() - t
+    t = time.perf_counter()
+    factor.solve(-g[blocks.free])
+    seconds["solve"] = time.perf_counter() - t
+    seconds["iteration"] = sum(seconds.values())
+    return seconds
+
+
+def bench_assembly(args):
+    """The numpy reference kernel, the compiled one (1 and 2 threads) and FElupe on the
+    paper's rod: seconds per energy, gradient, tangent (medians, interleaved); then a
+    whole Newton iteration with the old and the new kernel, alternately."""
+    from solver.linear import DirectSolver
+    from solver.newton import FreeBlocks
+
+    print(f"[{_load()}]")
+    probe = _compile_seconds()
+    print("compiled kernel, a new process with an empty numba cache: FERod setup "
+          f"{probe[0]['setup']:.1f} s, first tangent {probe[0]['first']:.1f} s "
+          f"(compilation), second {probe[0]['second']:.3f} s; the next process, with that "
+          f"cache: setup {probe[1]['setup']:.2f} s, first tangent {probe[1]['first']:.2f} s"
+          f"  [{_load()}]")
+    case, rod, t_mesh, t_setup = paper_rod()
+    a = rod.assembly
+    print(f"paper rod, MeshSpec defaults: {a.n_elements} hex27, {rod.n_dofs} dofs, "
+          f"{a.n_quadrature} Gauss points per element, {a.nnz} nonzeros, "
+          f"{a.colour_ptr.size - 1} element colours of {np.diff(a.colour_ptr).min()}–"
+          f"{np.diff(a.colour_ptr).max()} elements")
+    print(f"mesh {t_mesh:.2f} s, FERod setup (basis, pattern, colours) {t_setup:.2f} s  "
           f"[{_load()}]")
-    print(f"ratio FERod/FElupe: {t_egh / t_fe:.2f}")
+    mesh, g, m = rod.rod_mesh, case.geometry, case.material
+    # tangent='exact': one pass per tangent ('auto' adds an energy pass, and a gradient
+    # pass where a pressure is large, to choose between the tangents)
+    rods = {"numpy, 1 thread": FERod(mesh, g, m, tangent="exact", kernel="numpy", threads=1),
+            "numpy, 2 threads": FERod(mesh, g, m, tangent="exact", kernel="numpy", threads=2),
+            "numba, 1 thread": FERod(mesh, g, m, tangent="exact", threads=1),
+            "numba, 2 threads": FERod(mesh, g, m, tangent="exact", threads=2)}
+    u = 1e-3 * np.random.default_rng(0).standard_normal(rod.n_dofs)
+    k = iter(range(10**6))
 
-    # cross-check the assembly: with K = 0 both are the same isochoric neo-Hookean
-    iso = FERod(rod.rod_mesh, case.geometry, case.material)
-    iso.law = NeoHookean(rod.law.shear_modulus, 0.0)
-    k_iso = iso.hessian(u)
-    solid0 = fe.SolidBody(fe.NeoHooke(mu=rod.law.shear_modulus), field)
-    k_fe = solid0.assemble.matrix(field).tocsr()
-    g_fe = np.asarray(solid0.assemble.vector(field).todense()).ravel()
-    dk = abs(k_iso - k_fe).max() / abs(k_fe).max()
-    dg = np.abs(iso.gradient(u) - g_fe).max() / np.abs(g_fe).max()
-    print(f"isochoric part vs FElupe on the same mesh and u: max|ΔK|/max|K| = {dk:.2e}, "
-          f"max|Δg|/max|g| = {dg:.2e}")
+    def fresh():  # a new x each call, so the model's cache never answers
+        return u + next(k) * 1e-12
+
+    calls = {}
+    for name, r in rods.items():
+        calls[name] = {"energy": lambda r=r: r.energy(fresh()),
+                       "gradient": lambda r=r: r.energy_gradient(fresh()),
+                       "tangent": lambda r=r: r.energy_gradient_hessian(fresh())}
+    felupe, felupe_info = _felupe_calls(rod, u)
+    calls.update(felupe)
+    flat = {(name, what): fn for name, c in calls.items() for what, fn in c.items()}
+    rounds = {key: args.felupe_rounds if key[0].startswith("FElupe") else args.rounds
+              for key in flat}
+    print(f"per call, wall s, median of {args.rounds} interleaved rounds after a warm-up "
+          f"({args.felupe_rounds} for FElupe)  [{_load()}]")
+    medians = _median_interleaved(flat, rounds)
+    print(f"{'':22s} {'energy':>8s} {'+gradient':>10s} {'+tangent':>9s}")
+    for name in calls:
+        print(f"{name:22s} " + " ".join(f"{medians[(name, w)]:{n}.3f}" for w, n in
+                                        (("energy", 8), ("gradient", 10), ("tangent", 9))))
+    print(f"  [{_load()}]")
+    if felupe_info is not None:
+        print(f"({felupe_info[0]}: its gradient column is its assemble.vector, its tangent "
+              f"assemble.vector + assemble.matrix)")
+    best = medians[("numba, 2 threads", "tangent")]
+    for name in calls:
+        if name != "numba, 2 threads":
+            print(f"tangent: {name} / numba, 2 threads = "
+                  f"{medians[(name, 'tangent')] / best:.2f}")
+
+    # a whole Newton iteration, old (numpy kernel on 2 threads, as [solver] threads = 0
+    # gave on this machine) and new (numba, 2 threads), alternately on one state
+    new, old = rods["numba, 2 threads"], rods["numpy, 2 threads"]
+    x0 = _newton_state(new, case)
+    blocks = FreeBlocks(new.n_dofs, new.clamped)
+    solvers = {"old": DirectSolver("auto"), "new": DirectSolver("auto")}
+    models = {"old": old, "new": new}
+    parts = {"old": [], "new": []}
+    for r in range(args.rounds + 1):
+        for name in ("old", "new"):
+            sec = _newton_iteration(models[name], blocks, solvers[name],
+                                    x0 + next(k) * 1e-12)
+            if r > 0:
+                parts[name].append(sec)
+    print(f"one Newton iteration at a stretched state (linearised z0 + 1 mm), wall s, median "
+          f"of {args.rounds} alternating rounds after a warm-up (PARDISO: "
+          f"{solvers['new'].counts})  [{_load()}]")
+    keys = ("tangent", "split", "factorise", "solve", "iteration")
+    print(f"{'':22s} " + " ".join(f"{key:>9s}" for key in keys))
+    med = {name: {key: float(np.median([p[key] for p in parts[name]])) for key in keys}
+           for name in parts}
+    for name, label in (("old", "numpy, 2 threads"), ("new", "numba, 2 threads")):
+        print(f"{label:22s} " + " ".join(f"{med[name][key]:9.3f}" for key in keys))
+    print(f"{'old / new':22s} " + " ".join(f"{med['old'][key] / med['new'][key]:9.2f}"
+                                           for key in keys))
+
+    if felupe_info is not None:
+        # cross-check the assembly: with K = 0 both are the same isochoric neo-Hookean
+        _, fe, field = felupe_info
+        iso = new.with_bulk_modulus(0.0)
+        k_iso = iso.hessian(u)
+        solid0 = fe.SolidBody(fe.NeoHooke(mu=rod.law.shear_modulus), field)
+        k_fe = solid0.assemble.matrix(field).tocsr()
+        g_fe = np.asarray(solid0.assemble.vector(field).todense()).ravel()
+        dk = abs(k_iso - k_fe).max() / abs(k_fe).max()
+        dg = np.abs(iso.gradient(u) - g_fe).max() / np.abs(g_fe).max()
+        print(f"isochoric part vs FElupe on the same mesh and u: max|ΔK|/max|K| = {dk:.2e}, "
+              f"max|Δg|/max|g| = {dg:.2e}")
 
 
 def _solvers():
@@ -416,7 +556,8 @@ def bench_floor(args):
                       ("det(F) - 1", lambda H: np.linalg.det(H + np.eye(3)) - 1.0)):
         asm.mat.det_minus_one = jm1
         try:
-            rod = FERod(mesh, g, material)
+            # the numpy kernel: the one that calls material.det_minus_one
+            rod = FERod(mesh, g, material, kernel="numpy")
             f = free_dofs(rod)
             x = rod.natural_state()
             cl = rod.clamped
@@ -561,7 +702,9 @@ def bench_variants(args):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="what", required=True)
-    sub.add_parser("assembly")
+    asb = sub.add_parser("assembly")
+    asb.add_argument("--rounds", type=int, default=5, help="timed rounds per variant")
+    asb.add_argument("--felupe-rounds", type=int, default=3, help="timed rounds of FElupe")
     sub.add_parser("linear")
     fl = sub.add_parser("floor")
     fl.add_argument("--per-coil", type=int, default=12)

@@ -31,12 +31,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from solver import material as mat
 
 __all__ = ["ElementResult", "HexAssembly", "contract_tangent",
-           "deformation_gradient", "evaluate_numpy", "inverse_3x3", "mixed_neo_hookean",
-           "node_pattern"]
+           "deformation_gradient", "dof_pattern", "evaluate_numpy", "greedy_colours",
+           "inverse_3x3", "mixed_neo_hookean", "node_pattern"]
 
 # Elements per chunk: bounds the (chunk, Q, 3, 3, 3, 3) tangent and (chunk, 81, 81)
 # intermediates to a few tens of MB for hex27 with 27 quadrature points.
@@ -75,18 +76,62 @@ def dof_pattern(node_indptr: np.ndarray, node_indices: np.ndarray, position: np.
     """The CSR pattern (indptr, indices) of the interleaved 3-dof-per-node matrix whose
     node blocks are dense 3×3 on the node pattern, and pos3 = 3·position, the element
     map of the module docstring. int32 indices (PARDISO's) while nnz < 2³¹."""
-    n_nodes = node_indptr.size - 1
     degree = np.diff(node_indptr)
     nnz = 9 * int(node_indptr[-1])
     dtype = np.int32 if nnz < 2**31 else np.int64
     # row 3n + i starts after the 9·deg entries of the nodes before n and i rows of 3·deg
     starts = (9 * node_indptr[:-1, None] + 3 * degree[:, None] * np.arange(3)).ravel()
     indptr = np.append(starts, nnz).astype(dtype)
-    block_columns = (3 * node_indices[:, None] + np.arange(3)).ravel()  # per node row
-    row = np.repeat(np.arange(3 * n_nodes), 3 * np.repeat(degree, 3))
-    offset = np.arange(nnz) - indptr[row]
-    indices = block_columns[3 * node_indptr[row // 3] + offset].astype(dtype)
+    indices = np.empty(nnz, dtype=dtype)
+    _block_row_indices(node_indptr, node_indices, indices)
     return indptr, indices, (3 * position).astype(dtype)
+
+
+@njit(cache=True)
+def _block_row_indices(node_indptr, node_indices, out):
+    """The columns 3m + k (m in node n's row, k = 0, 1, 2) of each of node n's three dof
+    rows, one after the other, into out (nnz,)."""
+    pos = 0
+    for n in range(node_indptr.size - 1):
+        for _ in range(3):
+            for j in range(node_indptr[n], node_indptr[n + 1]):
+                for k in range(3):
+                    out[pos] = 3 * node_indices[j] + k
+                    pos += 1
+
+
+@njit(cache=True)
+def greedy_colours(cells, n_nodes):
+    """Colour of each element (E,) such that elements sharing a node differ: each
+    element, in order, takes the lowest colour none of its neighbours has."""
+    ne, na = cells.shape
+    start = np.zeros(n_nodes + 1, dtype=np.int64)
+    for e in range(ne):
+        for a in range(na):
+            start[cells[e, a] + 1] += 1
+    for n in range(n_nodes):
+        start[n + 1] += start[n]
+    fill = start[:-1].copy()
+    node_elements = np.empty(start[-1], dtype=np.int64)
+    for e in range(ne):
+        for a in range(na):
+            n = cells[e, a]
+            node_elements[fill[n]] = e
+            fill[n] += 1
+    colour = np.full(ne, -1, dtype=np.int64)
+    taken = np.full(ne + 1, -1, dtype=np.int64)  # taken[c] == e: a neighbour of e has c
+    for e in range(ne):
+        for a in range(na):
+            n = cells[e, a]
+            for k in range(start[n], start[n + 1]):
+                c = colour[node_elements[k]]
+                if c >= 0:
+                    taken[c] = e
+        c = 0
+        while taken[c] == e:
+            c += 1
+        colour[e] = c
+    return colour
 
 
 class HexAssembly:
@@ -183,8 +228,6 @@ class HexAssembly:
         return self._colour
 
     def _colours(self) -> None:
-        from solver.fused_kernel import greedy_colours
-
         self._colour = greedy_colours(self.cells, self.n_nodes)
         order = np.argsort(self._colour, kind="stable")
         counts = np.bincount(self._colour)

@@ -40,7 +40,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["evaluate", "greedy_colours", "kernel_threads_in_use"]
+__all__ = ["evaluate", "kernel_threads_in_use"]
 
 # reorder sums (vectorised reductions over quadrature points) and fuse multiply-adds;
 # no assumption of finite values (inverted elements must give inf energy)
@@ -332,40 +332,6 @@ def _assemble(u, cells, grad, dV, modes, mass_inv, mu, bulk, level, geometric,
                             slot = base + pos3[e, a, bb]
                             for k in range(3):
                                 data[slot + k] += ke[m, 3 * bb + k]
-
-
-@njit(cache=True)
-def greedy_colours(cells, n_nodes):
-    """Colour of each element (E,) such that elements sharing a node differ: each
-    element, in order, takes the lowest colour none of its neighbours has."""
-    ne, na = cells.shape
-    start = np.zeros(n_nodes + 1, dtype=np.int64)
-    for e in range(ne):
-        for a in range(na):
-            start[cells[e, a] + 1] += 1
-    for n in range(n_nodes):
-        start[n + 1] += start[n]
-    fill = start[:-1].copy()
-    node_elements = np.empty(start[-1], dtype=np.int64)
-    for e in range(ne):
-        for a in range(na):
-            n = cells[e, a]
-            node_elements[fill[n]] = e
-            fill[n] += 1
-    colour = np.full(ne, -1, dtype=np.int64)
-    taken = np.full(ne + 1, -1, dtype=np.int64)  # taken[c] == e: a neighbour of e has c
-    for e in range(ne):
-        for a in range(na):
-            n = cells[e, a]
-            for k in range(start[n], start[n + 1]):
-                c = colour[node_elements[k]]
-                if c >= 0:
-                    taken[c] = e
-        c = 0
-        while taken[c] == e:
-            c += 1
-        colour[e] = c
-    return colour
 
 
 def kernel_threads_in_use(threads: int) -> int:
