@@ -66,25 +66,26 @@ def _skfem_to_vtk27() -> np.ndarray:
 
 
 def _median_interleaved(calls: dict, rounds: dict) -> dict:
-    """Median wall seconds of each call: one warm-up round, then ``rounds[name]``
-    rounds in which every call still due runs once, in turn (A B C A B C …), so that a
-    drift of the shared machine's load reaches all of them alike."""
+    """Median wall and CPU seconds (this process, all its threads) of each call: one
+    warm-up round, then ``rounds[name]`` rounds in which every call still due runs once,
+    in turn (A B C A B C …), so that a drift of the shared machine's load reaches all of
+    them alike. CPU seconds barely depend on that load for a single-threaded call."""
     times = {name: [] for name in calls}
     for r in range(max(rounds.values()) + 1):
         for name, fn in calls.items():
             if r > rounds[name]:
                 continue
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             fn()
             if r > 0:  # round 0 is the warm-up
-                times[name].append(time.perf_counter() - t)
-    return {name: float(np.median(v)) for name, v in times.items()}
+                times[name].append((time.perf_counter() - t, time.process_time() - c))
+    return {name: tuple(np.median(np.array(v), axis=0)) for name, v in times.items()}
 
 
 _COMPILE_PROBE = """
 import json, time
 import numpy as np
-from helixfem.case import Geometry, Material, MeshSpec
+from casemodel.case import Geometry, Material, MeshSpec
 from mesh.helix import build_rod_mesh
 from solver.hyperelastic import FERod
 g = Geometry(radius=2.0, pitch=3.0, thickness=1.0, coils=1.0)
@@ -234,19 +235,20 @@ def bench_assembly(args):
     print(f"per call, wall s, median of {args.rounds} interleaved rounds after a warm-up "
           f"({args.felupe_rounds} for FElupe)  [{_load()}]")
     medians = _median_interleaved(flat, rounds)
-    print(f"{'':22s} {'energy':>8s} {'+gradient':>10s} {'+tangent':>9s}")
+    print(f"{'wall s (CPU s)':22s} {'energy':>15s} {'+gradient':>15s} {'+tangent':>15s}")
     for name in calls:
-        print(f"{name:22s} " + " ".join(f"{medians[(name, w)]:{n}.3f}" for w, n in
-                                        (("energy", 8), ("gradient", 10), ("tangent", 9))))
+        print(f"{name:22s} " + " ".join(
+            f"{medians[(name, w)][0]:7.3f} ({medians[(name, w)][1]:5.3f})"
+            for w in ("energy", "gradient", "tangent")))
     print(f"  [{_load()}]")
     if felupe_info is not None:
         print(f"({felupe_info[0]}: its gradient column is its assemble.vector, its tangent "
               f"assemble.vector + assemble.matrix)")
-    best = medians[("numba, 2 threads", "tangent")]
+    best = medians[("numba, 2 threads", "tangent")][0]
     for name in calls:
         if name != "numba, 2 threads":
-            print(f"tangent: {name} / numba, 2 threads = "
-                  f"{medians[(name, 'tangent')] / best:.2f}")
+            print(f"tangent, wall: {name} / numba, 2 threads = "
+                  f"{medians[(name, 'tangent')][0] / best:.2f}")
 
     # a whole Newton iteration, old (numpy kernel on 2 threads, as [solver] threads = 0
     # gave on this machine) and new (numba, 2 threads), alternately on one state

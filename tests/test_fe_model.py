@@ -517,15 +517,18 @@ def _solve_step(model, x, n, z):
 
 
 def test_threaded_element_kernels_give_the_serial_result_bit_for_bit(helix):
-    """[solver] threads evaluates element chunks concurrently; the sums are taken in
-    chunk order, so energy, forces and tangent must be identical, not merely close:
-    both rods send the same chunks through the same BLAS kernel of this process, and
-    only the order in which the threads finish differs."""
-    serial = FERod(helix.rod_mesh, helix.geometry, MATERIAL, chunk=5)
-    threaded = FERod(helix.rod_mesh, helix.geometry, MATERIAL, chunk=5, threads=3)
-    assert serial.assembly.n_elements > 3 * 5  # several chunks per thread
-    x = _turn_predictor(serial, 0.05)
-    assert serial.energy(x) == threaded.energy(x) > 0
-    assert np.array_equal(serial.gradient(x), threaded.gradient(x))
-    hs, ht = serial.hessian(x), threaded.hessian(x)
-    assert np.array_equal(hs.indptr, ht.indptr) and np.array_equal(hs.data, ht.data)
+    """[solver] threads runs the compiled kernel on several threads (capped at numba's
+    pool), one colour of elements at a time, so every entry gets its element terms in
+    the same order: energy, forces and tangent must be identical, not merely close
+    (the numpy reference's chunks on threads: the same, in chunk order, both rods
+    sending the same chunks through the same BLAS kernel of this process)."""
+    for kernel in ("numba", "numpy"):
+        serial = FERod(helix.rod_mesh, helix.geometry, MATERIAL, chunk=5, kernel=kernel)
+        threaded = FERod(helix.rod_mesh, helix.geometry, MATERIAL, chunk=5, threads=3,
+                         kernel=kernel)
+        assert serial.assembly.n_elements > 3 * 5  # several chunks per thread
+        x = _turn_predictor(serial, 0.05)
+        assert serial.energy(x) == threaded.energy(x) > 0
+        assert np.array_equal(serial.gradient(x), threaded.gradient(x))
+        hs, ht = serial.hessian(x), threaded.hessian(x)
+        assert np.array_equal(hs.indptr, ht.indptr) and np.array_equal(hs.data, ht.data)
