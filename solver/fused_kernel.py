@@ -159,17 +159,21 @@ def _element(ue, G, dV, modes, minv, mu, bulk, level, geometric, fe, ke):
                     f_row[q] += F_row[q] * G_row[q]
                     g_row[q] += Fi_row[q] * G_row[q]
     c1 = np.empty(nq)  # μ J^{-2/3} dV
-    wg = np.empty(nq)  # (p_h J − c1 I1/3) dV
+    third = np.empty(nq)  # I1/3
+    pjdv = np.empty(nq)  # p_h J dV
     for q in range(nq):
         c1[q] = mu * jm23[q] * dV[q]
-        wg[q] = (ph[q] * Jd[q] - mu * jm23[q] * i1[q] / 3.0) * dV[q]
-    # P·G_a = c1 f_a + (p_h J − c1 I1/3) g_a, integrated
+        third[q] = i1[q] / 3.0
+        pjdv[q] = ph[q] * Jd[q] * dV[q]
+    # P·G_a = c1 (f_a − I1/3 g_a) + p_h J g_a, integrated; the difference is formed
+    # first so that it is exactly 0 at F = I (f = g, I1 = 3) with or without a fused
+    # multiply-add: the natural state has no forces, not forces of round-off
     for m in range(m3):
         f_row = fT[m]
         g_row = gT[m]
         s = 0.0
         for q in range(nq):
-            s += c1[q] * f_row[q] + wg[q] * g_row[q]
+            s += c1[q] * (f_row[q] - third[q] * g_row[q]) + pjdv[q] * g_row[q]
         fe[m] = s
     if level < 2:
         return energy, max_pressure, admissible

@@ -123,6 +123,15 @@ def test_result_does_not_depend_on_the_thread_count(rod, state):
     assert np.array_equal(one["hessian"].data, two["hessian"].data)
 
 
+def test_natural_state_has_exactly_no_energy_and_no_forces(rod):
+    """At u = 0 (F = I, J = 1, I1 = 3) every term of the energy and of P·G_a is an exact
+    zero, whatever the compiler fuses: Newton's convergence test at the natural state
+    (solver.newton, the paths' start) must see 0, not round-off."""
+    r = _numba(rod, np.zeros(rod.n_dofs), 1)
+    assert r["energy"] == 0.0 and r["max_pressure"] == 0.0
+    assert not np.any(r["gradient"])
+
+
 def test_inverted_element_gives_infinite_energy(rod):
     u = np.zeros(rod.n_dofs)
     node = rod.rod_mesh.cells[0, -1]
