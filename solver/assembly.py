@@ -342,9 +342,12 @@ def mixed_neo_hookean(law: mat.NeoHookean, grad: np.ndarray, dV: np.ndarray,
         jm1 = mat.det_minus_one(H)  # J − 1 without cancellation
         J = 1.0 + jm1
         admissible = bool(np.all(J > 0) and np.all(np.isfinite(J)))
-        i1 = np.einsum("eqij,eqij->eq", F, F)
-        jm23 = J ** (-2.0 / 3.0)
-        w_iso = 0.5 * law.shear_modulus * (jm23 * i1 - 3.0)
+        # μ/2 [(J^{-2/3} − 1) I1 + (I1 − 3)]: no O(1) difference (solver.fused_kernel)
+        i1m3 = 2.0 * np.einsum("eqii->eq", H) + np.einsum("eqij,eqij->eq", H, H)
+        e23 = np.expm1((-2.0 / 3.0) * np.log1p(jm1))
+        i1 = 3.0 + i1m3
+        jm23 = 1.0 + e23
+        w_iso = 0.5 * law.shear_modulus * (e23 * i1 + i1m3)
         g = np.einsum("qp,eq->ep", modes, jm1 * dV)  # ∫ q (J − 1) dV, (E, P)
         mg = np.einsum("epr,er->ep", mass_inv, g)  # M⁻¹ g
         energy = (w_iso * dV).sum(axis=1) + 0.5 * law.bulk_modulus * np.einsum("ep,ep->e", g, mg)

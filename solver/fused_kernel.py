@@ -27,6 +27,12 @@ quadrature index innermost so that the compiler vectorises them.
 Compiled on first use with ``cache=True``: the machine code is kept next to this file
 (or in NUMBA_CACHE_DIR) and reused by later processes, so the compilation (tens of
 seconds, measured by benchmarks/newton.py assembly) is paid once per machine.
+The isochoric energy density is summed as μ/2 [(J^{-2/3} − 1) I1 + (I1 − 3)], both
+parts from the displacement gradient (expm1/log1p, 2 tr H + H:H), not as
+μ/2 (J^{-2/3} I1 − 3): that difference of O(1) numbers left a round-off of ~eps·μ·V in
+the energy, which near convergence exceeds the decrease of a Newton step (measured on
+a 1-coil ci-size helix at a relative residual of 1e-7: noise 1.2e-16 N·mm against a
+decrease of 2e-19 N·mm, Π = 1e-4 N·mm), so line searches decided on noise.
 Floating point: 'reassoc' lets the compiler reorder the sums over quadrature points
 (vectorised reductions) and 'contract' fuse multiply-adds; the non-finite values are
 left alone ('nnan'/'ninf' are not set), since an inverted element must give inf.
@@ -95,16 +101,20 @@ def _element(ue, G, dV, modes, minv, mu, bulk, level, geometric, fe, ke):
         Jd[q] = j
         if not (j > 0.0 and math.isfinite(j)):
             admissible = False
+        # W_iso without the cancellation of J^{-2/3} I1 against 3 (module docstring):
+        # I1 − 3 = 2 tr H + H:H and J^{-2/3} − 1 = expm1(−2/3 log1p(J − 1))
+        hh = 0.0
+        for i in range(3):
+            for J in range(3):
+                hh += F[i, J, q] * F[i, J, q]
+        i1m3 = 2.0 * tr + hh
+        e23 = math.expm1((-2.0 / 3.0) * math.log1p(d)) if j > 0.0 else math.nan
         F[0, 0, q] = h00 + 1.0
         F[1, 1, q] = h11 + 1.0
         F[2, 2, q] = h22 + 1.0
-        s = 0.0
-        for i in range(3):
-            for J in range(3):
-                s += F[i, J, q] * F[i, J, q]
-        i1[q] = s
-        jm23[q] = j ** (-2.0 / 3.0)
-        w_iso += 0.5 * mu * (jm23[q] * s - 3.0) * dV[q]
+        i1[q] = 3.0 + i1m3
+        jm23[q] = 1.0 + e23
+        w_iso += 0.5 * mu * (e23 * i1[q] + i1m3) * dV[q]
     # condensed pressure: g = ∫ q (J − 1) dV, p_e = K M⁻¹ g, p_h = qᵀ p_e
     gp = np.zeros(npm)
     for q in range(nq):
