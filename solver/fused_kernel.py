@@ -25,8 +25,9 @@ dot products over the quadrature points per entry, the arrays laid out with the
 quadrature index innermost so that the compiler vectorises them.
 
 Compiled on first use with ``cache=True``: the machine code is kept next to this file
-(or in NUMBA_CACHE_DIR) and reused by later processes, so the compilation (tens of
-seconds, measured by benchmarks/newton.py assembly) is paid once per machine.
+(or in NUMBA_CACHE_DIR) and reused by later processes, so the compilation is paid once
+per machine: 16 s of CPU (23–60 s of wall time on the shared machine), against 1.2 s
+for a process that loads it (benchmarks/newton.py assembly prints both).
 The isochoric energy density is summed as μ/2 [(J^{-2/3} − 1) I1 + (I1 − 3)], both
 parts from the displacement gradient (expm1/log1p, 2 tr H + H:H), not as
 μ/2 (J^{-2/3} I1 − 3): that difference of O(1) numbers left a round-off of ~eps·μ·V in

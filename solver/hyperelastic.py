@@ -71,7 +71,8 @@ class FERod:
 
     kernel: 'numba' (default), the compiled element kernel of ``solver.fused_kernel``,
     or 'numpy', the batched numpy reference of ``solver.assembly`` (for comparisons:
-    the same results to round-off, 3–5 times slower on the paper's rod).
+    the same results to round-off, 3–5 times the CPU time per evaluation on the paper's
+    rod, ``benchmarks/newton.py assembly``).
 
     tangent: 'auto' (default) or 'exact', see the module docstring; exact_below: the
     relative free residual, pressure_below: the max |p_h|/μ, below either of which
