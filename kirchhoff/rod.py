@@ -37,15 +37,16 @@ that E = 0 there exactly. The rod is inextensible in the limit K → ∞; K = st
 ([rod] stretch_factor, default 100: the loads are then within ~0.15% of the limit, which
 tests/test_rod.py checks; 1000 made Newton need 5–17 iterations per step instead of 3–9,
 its convergence region shrinking as the constraint stiffens). Gradient and Hessian are the
-exact chain rule of this energy written out in :mod:`kirchhoff.rod_derivatives`, vectorised
-over all stencils (dense (S, 8) and (S, 8, 8) arrays in the stencil variables, S = N − 1),
-and evaluated by its compiled twin :mod:`kirchhoff.rod_kernel` (the same arithmetic one
-stencil at a time: ~15× faster on the paper's rod, equal to rounding), then scattered
-into the fixed CSR pattern by precomputed sparse maps (one product for the
-gradient, one for the upper triangle of the Hessian, which is mirrored: H is exactly
-symmetric). They agree with central differences of the energy to rounding
-(tests/test_rod.py). The last evaluation is cached (as solver/hyperelastic.py's FERod
-does), so energy, gradient and Hessian at the same x share one evaluation of the terms.
+exact chain rule of this energy written out in :mod:`kirchhoff.rod_derivatives`,
+vectorised over all stencils (dense (S, 8) and (S, 8, 8) arrays in the stencil
+variables, S = N − 1), and evaluated by its compiled twin :mod:`kirchhoff.rod_kernel`
+(the same arithmetic one stencil at a time: ~15× faster on the paper's rod, equal to
+rounding), which also adds each stencil's share, with the stretching terms of its edges,
+into the gradient and into the data of the fixed CSR pattern (each stencil's 11 × 11
+block computed on its upper triangle and mirrored: H is exactly symmetric). They agree
+with central differences of the energy to rounding (tests/test_rod.py). The last
+evaluation is cached (as solver/hyperelastic.py's FERod does), so energy, gradient and
+Hessian at the same x share one evaluation of the terms.
 """
 
 from __future__ import annotations
@@ -188,41 +189,6 @@ def _rotation_z(phi):
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-# local stencil dofs → stencil variables (e0, e1, θ0, θ1): constant linear maps
-_J_BEND = np.zeros((8, 11))
-for _k in range(3):
-    _J_BEND[_k, _k], _J_BEND[_k, 4 + _k] = -1.0, 1.0
-    _J_BEND[3 + _k, 4 + _k], _J_BEND[3 + _k, 8 + _k] = -1.0, 1.0
-_J_BEND[6, 3] = _J_BEND[7, 7] = 1.0
-
-
-def _scatter_map(jac, dofs, n_dofs):
-    """Sparse (n_dofs, m·k): local gradients (m, k) in the k stencil variables → the
-    global gradient, g[dofs[s, c]] += Σ_a jac[a, c] g_loc[s, a]."""
-    m, k = dofs.shape[0], jac.shape[0]
-    a, c = np.nonzero(jac)
-    rows = dofs[:, c].ravel()
-    cols = (k * np.arange(m)[:, None] + a).ravel()
-    vals = np.tile(jac[a, c], m)
-    return sp.csr_matrix((vals, (rows, cols)), shape=(n_dofs, m * k))
-
-
-def _scatter_map_2(jac, positions, n_rows):
-    """Sparse (n_rows, m·k²): local Hessians (m, k, k) → entries of H at the positions
-    (m, n_loc, n_loc) of the local dofs' pairs (−1: not computed),
-    H[c, d] += Σ_ab jac[a, c] h[a, b] jac[b, d]."""
-    m, k = positions.shape[0], jac.shape[0]
-    a, c = np.nonzero(jac)
-    v = jac[a, c]
-    ia, ib = np.meshgrid(np.arange(a.size), np.arange(a.size), indexing="ij")
-    ia, ib = ia.ravel(), ib.ravel()
-    rows = positions[:, c[ia], c[ib]].ravel()
-    cols = (k * k * np.arange(m)[:, None] + k * a[ia] + a[ib]).ravel()
-    vals = np.tile(v[ia] * v[ib], m)
-    keep = rows >= 0
-    return sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n_rows, m * k * k))
-
-
 class KirchhoffRod:
     """A clamped discrete Kirchhoff rod of the natural helix of ``geometry``.
 
@@ -293,8 +259,10 @@ class KirchhoffRod:
 
     def _build_pattern(self):
         """Fixed sparsity pattern: the COO entries of all stencils mapped once to CSR, and
-        the linear maps from the stencils' local derivatives to the global gradient and
-        to the CSR data (sparse matrices: one product each, no loop, no einsum)."""
+        for each bending stencil the CSR index of each pair of its 11 dofs, where
+        kirchhoff.rod_kernel.scatter_hessian adds the stencil's Hessian (the stretching
+        stencil of edge j lies inside the bending stencil of node j + 1, as its e0; the
+        last edge as e1 of the last node: its derivatives are added there)."""
         n = self.n_edges
         bend = 4 * np.arange(n - 1)[:, None] + np.arange(11)  # (N−1, 11)
         stretch = np.concatenate([self._pos[:-1], self._pos[1:]], axis=1)  # (N, 6)
@@ -307,18 +275,8 @@ class KirchhoffRod:
         self._csr_indptr = np.searchsorted(r, np.arange(self.n_dofs + 1)).astype(np.int32)
         self._csr_indices = c.astype(np.int32)
         n_bend = bend.shape[0] * 121
-        # the stretching stencil of edge j lies inside the bending stencil of node j + 1
-        # (as its e0; the last edge as e1 of the last node): its local derivatives are
-        # added there, and one map serves both. The map to the CSR data computes the
-        # entries (i, j ≥ i) only and mirrors them, so H is exactly symmetric.
-        upper = r <= c
-        up_index = np.cumsum(upper) - 1
-        transpose = np.searchsorted(uniq, c * self.n_dofs + r)
-        self._csr_from_upper = up_index[np.where(upper, np.arange(uniq.size), transpose)]
-        positions = coo_to_csr[:n_bend].reshape(-1, 11, 11)
-        positions = np.where(upper[positions], up_index[positions], -1)
-        self._grad_map = _scatter_map(_J_BEND, bend, self.n_dofs)
-        self._hess_map = _scatter_map_2(_J_BEND, positions, int(upper.sum()))
+        self._bend_positions = np.ascontiguousarray(
+            coo_to_csr[:n_bend].reshape(-1, 11, 11), dtype=np.int64)
         stiff = np.array([self.stiffness.bending, self.stiffness.bending,
                           self.stiffness.twisting])
         self._strain_stiffness = stiff[None, :] / self.voronoi_lengths[:, None]  # (N−1, 3)
@@ -403,22 +361,19 @@ class KirchhoffRod:
                         axis=1)  # rd.NODE_COLUMNS
         lam = self._strain_stiffness * ev["deviation"]  # dE_i/d(κ1, κ2, τ)
         g_loc = rk.bend_twist_gradient(edge, node, lam)
-        tangents = edge[:, 0:3]
+        tangents = np.ascontiguousarray(edge[:, 0:3])
         g_st = rd.stretch_gradient(tangents, t["length"], self.rest_lengths,
                                    self.stiffness.stretching)
-        g_loc[:, 0:3] += g_st[:-1]  # edge j: e0 of node j + 1 (see _build_pattern)
-        g_loc[-1, 3:6] += g_st[-1]
-        ev["gradient"] = self._grad_map @ g_loc.ravel()
+        # edge j: e0 of node j + 1, the last also e1 of the last node (see _build_pattern)
+        ev["gradient"] = rk.scatter_gradient(g_loc, g_st, self.n_dofs)
         ev["shared"] = (edge, node, lam, tangents)
 
     def _add_hessian(self, ev):
         edge, node, lam, t = ev["shared"]
         h_loc = rk.bend_twist_hessian(edge, node, lam, self._strain_stiffness)
-        h_st = rd.stretch_hessian(t, ev["terms"]["length"], self.rest_lengths,
-                                  self.stiffness.stretching)
-        h_loc[:, 0:3, 0:3] += h_st[:-1]
-        h_loc[-1, 3:6, 3:6] += h_st[-1]
-        ev["hessian_data"] = (self._hess_map @ h_loc.ravel())[self._csr_from_upper]
+        ev["hessian_data"] = rk.scatter_hessian(
+            h_loc, t, ev["terms"]["length"], self.rest_lengths, self.stiffness.stretching,
+            self._bend_positions, self._csr_indices.size)
 
     def _hessian_matrix(self, ev) -> sp.csr_matrix:
         return sp.csr_matrix((ev["hessian_data"].copy(), self._csr_indices, self._csr_indptr),

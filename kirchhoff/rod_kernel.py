@@ -311,3 +311,85 @@ def _to_q_hessian(t, ln, hu, gu, pm, tmp, hq):
     for i in range(8):
         for c in range(i):
             hq[i, c] = hq[c, i]
+
+
+# ---------------------------------------------------------------- stencils → the rod's dofs
+# A stencil's variables q = (e0, e1, θ0, θ1) are its 11 dofs D = (x0, θ0, x1, θ1, x2)
+# through e0 = x1 − x0, e1 = x2 − x1 (a constant linear map): dof a of the stencil
+# is q's entries _Q_OF[a, :_NQ[a]] with signs _SIGN_OF[a, :_NQ[a]].
+_Q_OF = np.array([[0, 0], [1, 0], [2, 0], [6, 0], [0, 3], [1, 4], [2, 5], [7, 0],
+                  [3, 0], [4, 0], [5, 0]], dtype=np.int64)
+_SIGN_OF = np.array([[-1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [1.0, -1.0],
+                     [1.0, -1.0], [1.0, -1.0], [1.0, 0.0], [1.0, 0.0], [1.0, 0.0],
+                     [1.0, 0.0]])
+_NQ = np.array([1, 1, 1, 1, 2, 2, 2, 1, 1, 1, 1], dtype=np.int64)
+
+
+@njit(cache=True, nogil=True)
+def _add_stretch(t, length, rest, k, j, block, hq):
+    """K/(2 l̄)(|e| − l̄)²'s Hessian of edge j, K/l̄ [t tᵀ + (1 − l̄/|e|)(I − t tᵀ)], added
+    to hq's block (0: e0, 1: e1)."""
+    c = k / rest[j]
+    soft = 1.0 - rest[j] / length[j]
+    o = 3 * block
+    for r in range(3):
+        for col in range(3):
+            tt = t[j, r] * t[j, col]
+            hq[o + r, o + col] += c * (tt + soft * ((1.0 if r == col else 0.0) - tt))
+
+
+@njit(cache=True, nogil=True)
+def scatter_gradient(g_loc, g_stretch, n_dofs):
+    """The rod's gradient (n_dofs,) from the stencils' ∇_q F (S, 8) and the edges'
+    stretching gradients (N, 3) (edge j is e0 of stencil j, the last edge also e1 of the
+    last stencil); the stencil s holds dofs 4s … 4s + 10."""
+    g = np.zeros(n_dofs)
+    n = g_loc.shape[0]
+    gq = np.empty(8)
+    for s in range(n):
+        for c in range(8):
+            gq[c] = g_loc[s, c]
+        for c in range(3):
+            gq[c] += g_stretch[s, c]
+            if s == n - 1:
+                gq[3 + c] += g_stretch[n, c]
+        base = 4 * s
+        for a in range(11):
+            acc = 0.0
+            for m in range(_NQ[a]):
+                acc += _SIGN_OF[a, m] * gq[_Q_OF[a, m]]
+            g[base + a] += acc
+    return g
+
+
+@njit(cache=True, nogil=True)
+def scatter_hessian(h_loc, t, length, rest, k, positions, nnz):
+    """The rod's Hessian as the data (nnz,) of its CSR pattern: each stencil's ∇²_q F
+    (8, 8) with its edges' stretching Hessians added (as in scatter_gradient), mapped to
+    its 11 dofs (upper triangle, mirrored: exactly symmetric) and added at
+    ``positions`` (S, 11, 11), the CSR index of each pair of the stencil's dofs."""
+    data = np.zeros(nnz)
+    n = h_loc.shape[0]
+    hq = np.empty((8, 8))
+    hd = np.empty((11, 11))
+    for s in range(n):
+        for i in range(8):
+            for j in range(8):
+                hq[i, j] = h_loc[s, i, j]
+        _add_stretch(t, length, rest, k, s, 0, hq)
+        if s == n - 1:
+            _add_stretch(t, length, rest, k, n, 1, hq)
+        for a in range(11):
+            for b in range(a, 11):
+                acc = 0.0
+                for ma in range(_NQ[a]):
+                    row = _Q_OF[a, ma]
+                    sa = _SIGN_OF[a, ma]
+                    for mb in range(_NQ[b]):
+                        acc += sa * _SIGN_OF[b, mb] * hq[row, _Q_OF[b, mb]]
+                hd[a, b] = acc
+                hd[b, a] = acc
+        for a in range(11):
+            for b in range(11):
+                data[positions[s, a, b]] += hd[a, b]
+    return data
