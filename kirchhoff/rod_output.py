@@ -34,7 +34,6 @@ from solver.newton import NewtonControls
 from solver.output import (
     EVENT_COLUMNS,
     HistoryFile,
-    atomic_write_text,
     event_cells,
     write_pvd,
 )
@@ -186,7 +185,9 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
             }, {"n": rec.n, "z": rec.z, "torque": rec.loads.torque,
                 "tension": rec.loads.tension, "energy": rec.energy, "alpha": chi.alpha,
                 "step": rec.step})
-            atomic_write_text(results / name, text, durable=False)
+            # a new file, named in the pvd only once written: no atomic replace needed
+            # (the rename took 4 ms a frame on the loaded machine)
+            (results / name).write_text(text, encoding="utf-8")
             frames.append((float(rec.step), name))
             write_pvd(pvd_path, frames, durable=False)
         if on_progress is not None:

@@ -465,10 +465,11 @@ def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
 
     Measured (2026-12-12): injection at n = 2.788 with a jump of M of +0.0914 N·mm,
     absorption at n = −2.039 with +0.0007 N·mm (located since 2026-12-20: −1.995, the
-    state before 4e-4 turn earlier; −2.039 was the first state past it, 0.05 turn on); the perversion from s/L = 0.73 to 0.17,
-    never back; plateau mean −0.05455 N·mm against the biphasic −0.05326 at n = 0
-    (2.4 %: 6 coils leave boundary layers of ~0.4 coil at each clamp); the M(n)
-    oscillation's fitted period 1.005 turns; energy balance per snap-free segment ≤ 1.1e-4.
+    state before 4e-4 turn earlier; −2.039 was the first state past it, 0.05 turn on);
+    the perversion from s/L = 0.73 to 0.17, never back; plateau mean −0.05455 N·mm
+    against the biphasic −0.05326 at n = 0 (2.4 %: 6 coils leave boundary layers of
+    ~0.4 coil at each clamp); the M(n) oscillation's fitted period 1.005 turns; energy
+    balance per snap-free segment ≤ 1.1e-4.
     """
     from kirchhoff.biphasic import BiphasicRod, equilibrium
     from kirchhoff.rod import write_rod_results
