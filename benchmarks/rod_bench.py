@@ -5,7 +5,8 @@
         (kirchhoff.rod_output.write_rod_results): one line of wall and CPU time, states,
         Newton iterations, and the physics to compare — the events (kind, n), the
         plateau (mean M over the mixed states, and the mean over whole turns of n, which
-        the states' spacing does not weigh), the perversion's travel. --tree: run the
+        the states' spacing does not weigh, and over the mixed states' n range), the
+        perversion's travel. --tree: run the
         project's code from another checkout DIR (e.g. an export of an older commit),
         so that old and new are timed by the same script.
     python benchmarks/rod_bench.py retract CASE_DIR [--at 6 2 0] [--dn 0.03 0.06 0.1]
@@ -354,6 +355,14 @@ def _whole_turn_mean(n, m):
     return float(np.sum(0.5 * (values[1:] + values[:-1]) * np.diff(grid)) / turns)
 
 
+def _n_mean(n, m):
+    """Mean of M(n) over the whole n range of the mixed states, trapezoidal in n."""
+    order = np.argsort(n)
+    n, m = n[order], m[order]
+    span = n[-1] - n[0] if n.size > 1 else 0.0
+    return float(np.sum(0.5 * (m[1:] + m[:-1]) * np.diff(n)) / span) if span > 0 else math.nan
+
+
 def protocol(args):
     from kirchhoff.rod_output import write_rod_results
     from postprocess.summary import model_summary, unwinding_rows
@@ -383,6 +392,7 @@ def protocol(args):
         wall=wall, cpu=cpu, states=counts["states"], iterations=counts["iterations"],
         events=events, plateau=summary["plateau_torque_mean"],
         plateau_turns=_whole_turn_mean(table["n"][rows][mixed], table["torque"][rows][mixed]),
+        plateau_n=_n_mean(table["n"][rows][mixed], table["torque"][rows][mixed]),
         travel=[travel.get("start", math.nan), travel.get("end", math.nan),
                 travel.get("backtrack", math.nan)],
         load=os.getloadavg()[0])
@@ -397,7 +407,8 @@ def _protocol_line(r):
     start, end, back = r["travel"]
     return (f"{r['wall']:6.1f} s wall {r['cpu']:6.1f} s CPU, {r['states']} states, "
             f"{r['iterations']} iterations; {events}; plateau M {r['plateau']:.6f} "
-            f"(whole turns {r['plateau_turns']:.6f}) N·mm; perversion s/L {start:.4f} → "
+            f"(over n {r.get('plateau_n', math.nan):.6f}, whole turns "
+            f"{r['plateau_turns']:.6f}) N·mm; perversion s/L {start:.4f} → "
             f"{end:.4f} (backtrack {back:.4f}); load {r['load']:.2f}")
 
 
@@ -471,7 +482,7 @@ def compare(args):
         dn = [b[2] - a[2] for a, b in zip(old["events"], new["events"], strict=True)]
         print("events' n new − old: " + ", ".join(f"{e[0]} {d:+.2e}" for e, d in
                                                  zip(old["events"], dn, strict=True)))
-    for key in ("plateau", "plateau_turns"):
+    for key in ("plateau", "plateau_n", "plateau_turns"):
         print(f"{key}: new/old − 1 = {new[key] / old[key] - 1:+.2e}")
     print("perversion travel new − old (start, end, backtrack): " + ", ".join(
         f"{b - a:+.2e}" for a, b in zip(old["travel"], new["travel"], strict=True)))
