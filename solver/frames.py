@@ -63,7 +63,9 @@ class FrameWriter:
             grid.field_data[name] = np.array([value], dtype=float)
         name = f"{self.stem}_{record.step:05d}.vtu"
         path = self.results / name
-        atomic_write_bytes(path, vtu_bytes(grid))  # no VTK file writer: see vtu_bytes
+        # no VTK file writer (see vtu_bytes); not fsynced, as the frames never were: a
+        # kill leaves the old or the new frame, a crash of the machine may lose it
+        atomic_write_bytes(path, vtu_bytes(grid), durable=False)
         self.frames.append((float(record.step), name))
         write_pvd(self.results / f"{self.stem}.pvd", self.frames)
         return path

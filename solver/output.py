@@ -85,18 +85,27 @@ def _named(exc: OSError, path: Path) -> OSError:
     return exc
 
 
-def atomic_write_bytes(path: str | Path, data: bytes, before_replace=None) -> None:
-    """Replace ``path`` by ``data`` so that readers see the old or the new file, never a
-    mix. On failure (OSError naming ``path``) the old file is untouched and the
-    temporary one removed. ``before_replace()``, if given, runs once the new data are
-    on disk, just before they replace the old."""
+def atomic_write_bytes(path: str | Path, data: bytes, durable: bool = True,
+                       before_replace=None) -> None:
+    """Replace ``path`` by ``data`` so that readers see the old or the new file, never a mix.
+
+    durable: fsync the file and its folder, so that the new file survives a crash of the
+    machine too. Without (files a rerun recomputes in seconds, such as the Kirchhoff
+    rod's), a kill of the process still leaves the old or the new file — the rename is
+    atomic and the written data outlive the process — and the two fsyncs, ~6 ms on the
+    loaded machine, are saved.
+
+    On failure (OSError naming ``path``) the old file is untouched and the temporary one
+    removed. ``before_replace()``, if given, runs once the new data are written, just
+    before they replace the old."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
         if before_replace is not None:
             before_replace()
         os.replace(tmp, path)
@@ -106,11 +115,12 @@ def atomic_write_bytes(path: str | Path, data: bytes, before_replace=None) -> No
     except BaseException:  # an interrupt between write and rename: no temporary left
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_dir(path.parent)
+    if durable:
+        _fsync_dir(path.parent)
 
 
-def atomic_write_text(path: str | Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(path: str | Path, text: str, durable: bool = True) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"), durable)
 
 
 # ---------------------------------------------------------------------------- history.csv
@@ -130,7 +140,8 @@ def format_value(value) -> str:
 
 
 class HistoryFile:
-    """Append-only CSV of converged states with a fixed header; each row hits the disk.
+    """Append-only CSV of converged states with a fixed header; each row hits the disk
+    (fsynced; with ``durable=False`` written and flushed only, see atomic_write_bytes).
 
     Appending to a file written before a column was added (its header is the current
     columns with some left out, in the same order) first rewrites it, atomically, with
@@ -138,9 +149,11 @@ class HistoryFile:
     resumes; any other header is refused.
     """
 
-    def __init__(self, path: str | Path, columns=HISTORY_COLUMNS, append: bool = False):
+    def __init__(self, path: str | Path, columns=HISTORY_COLUMNS, append: bool = False,
+                 durable: bool = True):
         self.path = Path(path)
         self.columns = tuple(columns)
+        self.durable = durable
         if append and self.path.exists():
             text = complete_lines(self.path.read_text(encoding="utf-8"))
             header = tuple(text.split("\n", 1)[0].split(","))
@@ -150,7 +163,7 @@ class HistoryFile:
                                      f"{self.columns}")
                 self._upgrade(text)
         else:
-            atomic_write_text(self.path, ",".join(self.columns) + "\n")
+            atomic_write_text(self.path, ",".join(self.columns) + "\n", durable)
 
     def _upgrade(self, text: str) -> None:
         # the cells are copied as text, so the old rows stay bit-exact
@@ -162,8 +175,9 @@ class HistoryFile:
         atomic_write_text(self.path, out.getvalue())
 
     def append(self, row: dict) -> None:
-        """Append ``row`` and fsync; a failed write (OSError naming the file) cuts the file
-        back to its rows before, so that no part of the row stays."""
+        """Append ``row`` (and fsync it, when durable); a failed write (OSError naming
+        the file) cuts the file back to its rows before, so that no part of the row
+        stays."""
         data = (",".join(format_value(row.get(c)) for c in self.columns) + "\n").encode()
         # unbuffered: a buffer would retry the failed bytes when the file is closed
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
@@ -173,7 +187,8 @@ class HistoryFile:
                 view = memoryview(data)
                 while view:
                     view = view[os.write(fd, view):]
-                os.fsync(fd)
+                if self.durable:
+                    os.fsync(fd)
             except OSError as exc:
                 os.ftruncate(fd, size)  # frees what the torn row took
                 raise _named(exc, self.path) from None
@@ -273,8 +288,9 @@ def read_checkpoint(path: str | Path) -> dict:
 # ---------------------------------------------------------------------------- ParaView PVD
 
 
-def write_pvd(path: str | Path, frames: list[tuple[float, str]]) -> None:
-    """ParaView collection: ``frames`` = [(time, file name relative to the pvd), ...]."""
+def write_pvd(path: str | Path, frames: list[tuple[float, str]], durable: bool = True) -> None:
+    """ParaView collection: ``frames`` = [(time, file name relative to the pvd), ...];
+    ``durable`` as in atomic_write_bytes."""
     rows = "\n".join(
         f'    <DataSet timestep="{t!r}" group="" part="0" file={quoteattr(f)}/>' for t, f in frames
     )
@@ -286,7 +302,7 @@ def write_pvd(path: str | Path, frames: list[tuple[float, str]]) -> None:
         "  </Collection>\n"
         "</VTKFile>\n"
     )
-    atomic_write_text(path, text)
+    atomic_write_text(path, text, durable)
 
 
 def vtu_bytes(grid) -> bytes:
