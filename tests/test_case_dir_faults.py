@@ -11,9 +11,14 @@ uninterrupted solve (``reference``) serves every test; the tests that continue a
 start from a copy of it rewound by one state (its previous checkpoint), as a run killed
 after the last history row and before its checkpoint.
 
-A resumed history must equal the uninterrupted one to 1e-10 relative: the resume
-repeats the same arithmetic from the checkpoint (tests/test_resume.py says why that
-tolerance).
+A resumed history must hold the uninterrupted one's states: the same steps (step, stage,
+n, z to 1e-12 relative: the step control takes the same decisions) and the same
+equilibria, the loads, energy and handedness within ten times the Newton tolerance
+([solver] tolerance, 1e-8, of each column's largest magnitude): two processes whose
+round-off differs stop Newton at different iterates inside that tolerance. Measured
+with the fused numba kernel: two fresh solves of this case differed by 6.7e-9 of
+max |M|, a resumed step by 7e-10 of it; the rows kept from before a fault are compared
+as they are, bit for bit (files_of).
 """
 
 from __future__ import annotations
@@ -98,11 +103,16 @@ def assert_refused(proc, *words):
 
 
 def assert_same_history(case: Path, ref: dict):
+    """The history of ``case`` holds the states of ``ref`` (see the module's docstring
+    for the tolerances)."""
     got = read_table(case / "results" / "history.csv")
     assert len(got["step"]) == len(ref["step"])
-    for col in ("step", "stage", "n", "z", "torque", "tension", "energy", "alpha"):
-        np.testing.assert_allclose(got[col], ref[col], rtol=1e-10, atol=1e-12 * np.nanmax(
-            np.abs(ref[col])) + 1e-300, err_msg=col)
+    for col in ("step", "stage", "n", "z"):
+        np.testing.assert_allclose(got[col], ref[col], rtol=1e-12, err_msg=col)
+    newton = 10 * load_case(case).solver.tolerance
+    for col in ("torque", "tension", "energy", "alpha"):
+        np.testing.assert_allclose(got[col], ref[col], rtol=0,
+                                   atol=newton * np.nanmax(np.abs(ref[col])), err_msg=col)
 
 
 def copy_of(reference, tmp_path: Path, rewind: bool = False) -> Path:
