@@ -362,12 +362,31 @@ def scatter_gradient(g_loc, g_stretch, n_dofs):
     return g
 
 
+def _filled_entries():
+    """Which entries (a, b) of a stencil's 11 × 11 dof block scatter_hessian computes
+    (the others are their mirrors): x0, x1, x2 at 0–2, 4–6, 8–10, θ0, θ1 at 3, 7."""
+    f = np.zeros((11, 11), dtype=np.bool_)
+    x = (slice(0, 3), slice(4, 7), slice(8, 11))
+    for i, rows in enumerate(x):
+        for cols in x[i:]:
+            f[rows, cols] = True
+        f[rows, 3] = f[rows, 7] = True
+    f[3, 3] = f[3, 7] = f[7, 7] = True
+    return f
+
+
+_FILLED = _filled_entries()
+
+
 @njit(cache=True, nogil=True)
 def scatter_hessian(h_loc, t, length, rest, k, positions, nnz):
     """The rod's Hessian as the data (nnz,) of its CSR pattern: each stencil's ∇²_q F
     (8, 8) with its edges' stretching Hessians added (as in scatter_gradient), mapped to
-    its 11 dofs (upper triangle, mirrored: exactly symmetric) and added at
-    ``positions`` (S, 11, 11), the CSR index of each pair of the stencil's dofs."""
+    its 11 dofs and added at ``positions`` (S, 11, 11), the CSR index of each pair of the
+    stencil's dofs. The map written out by blocks: with A, B, C the (e0, e0), (e0, e1),
+    (e1, e1) blocks, H[x0, x1] = B − A, H[x1, x1] = A − B − Bᵀ + C, H[x1, x2] = B − C …
+    (e0 = x1 − x0, e1 = x2 − x1); each pair of mirrored entries gets one value, so H is
+    exactly symmetric."""
     data = np.zeros(nnz)
     n = h_loc.shape[0]
     hq = np.empty((8, 8))
@@ -379,17 +398,28 @@ def scatter_hessian(h_loc, t, length, rest, k, positions, nnz):
         _add_stretch(t, length, rest, k, s, 0, hq)
         if s == n - 1:
             _add_stretch(t, length, rest, k, n, 1, hq)
+        for r in range(3):
+            for c in range(3):
+                a_ = hq[r, c]
+                b_ = hq[r, 3 + c]
+                bt = hq[3 + r, c]
+                c_ = hq[3 + r, 3 + c]
+                hd[r, c] = a_  # x0 x0
+                hd[r, 4 + c] = b_ - a_  # x0 x1
+                hd[r, 8 + c] = -b_  # x0 x2
+                hd[4 + r, 4 + c] = a_ - b_ - bt + c_  # x1 x1
+                hd[4 + r, 8 + c] = b_ - c_  # x1 x2
+                hd[8 + r, 8 + c] = c_  # x2 x2
+            for m, col in ((6, 3), (7, 7)):  # θ0, θ1
+                p0, p1 = hq[r, m], hq[3 + r, m]
+                hd[r, col] = -p0
+                hd[4 + r, col] = p0 - p1
+                hd[8 + r, col] = p1
+        hd[3, 3], hd[3, 7], hd[7, 7] = hq[6, 6], hq[6, 7], hq[7, 7]
         for a in range(11):
             for b in range(a, 11):
-                acc = 0.0
-                for ma in range(_NQ[a]):
-                    row = _Q_OF[a, ma]
-                    sa = _SIGN_OF[a, ma]
-                    for mb in range(_NQ[b]):
-                        acc += sa * _SIGN_OF[b, mb] * hq[row, _Q_OF[b, mb]]
-                hd[a, b] = acc
-                hd[b, a] = acc
-        for a in range(11):
-            for b in range(11):
-                data[positions[s, a, b]] += hd[a, b]
+                v = hd[a, b] if _FILLED[a, b] else hd[b, a]
+                data[positions[s, a, b]] += v
+                if b != a:
+                    data[positions[s, b, a]] += v
     return data
