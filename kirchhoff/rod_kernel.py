@@ -121,24 +121,40 @@ def _kn(t, kb, kn):
 
 
 @njit(cache=True, nogil=True)
+def _stencil(edge, node, lam, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden, p, q,
+             kn, g, gu):
+    """Stencil s's values into the work arrays (_scratch), its strain gradients into g
+    and ∇_u F into gu; returns (χ, D, Q, D² + Q²)."""
+    chi, det, den, r2 = _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet,
+                                dden)
+    p[0], p[1], q[0], q[1] = node[s, 4], node[s, 5], node[s, 6], node[s, 7]
+    _kn(t, kb, kn)
+    _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn, g,
+                      lam[s], gu)
+    return chi, det, den, r2
+
+
+@njit(cache=True, nogil=True)
+def _scratch():
+    """One stencil's work arrays, shared by the gradient and the Hessian: t, a, b (2, 3);
+    w, length, cos, sin (2,); kb (3,); J_kb (3, 6); ∇χ, ∇D, ∇Q (6,); p, q, kb·n (2,);
+    the strain gradients (3, 8) and ∇_u F (8,)."""
+    return (np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3)), np.empty(2), np.empty(2),
+            np.empty(2), np.empty(2), np.empty(3), np.empty((3, 6)), np.empty(6),
+            np.empty(6), np.empty(6), np.empty(2), np.empty(2), np.empty(2),
+            np.empty((3, 8)), np.empty(8))
+
+
+@njit(cache=True, nogil=True)
 def bend_twist_gradient(edge, node, lam):
     """∇_q F (S, 8); edge (N, 13), node (S, 10), lam (S, 3) as in
     rod_derivatives.bend_twist_gradient."""
     n = node.shape[0]
     out = np.empty((n, 8))
-    t, a, b = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
-    w, ln, cs, sn = np.empty(2), np.empty(2), np.empty(2), np.empty(2)
-    kb, jkb = np.empty(3), np.empty((3, 6))
-    dchi, ddet, dden = np.empty(6), np.empty(6), np.empty(6)
-    p, q, kn = np.empty(2), np.empty(2), np.empty(2)
-    g, gu = np.empty((3, 8)), np.empty(8)
+    t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden, p, q, kn, g, gu = _scratch()
     for s in range(n):
-        chi, det, den, r2 = _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi,
-                                    ddet, dden)
-        p[0], p[1], q[0], q[1] = node[s, 4], node[s, 5], node[s, 6], node[s, 7]
-        _kn(t, kb, kn)
-        _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn,
-                          g, lam[s], gu)
+        chi, det, den, r2 = _stencil(edge, node, lam, s, t, a, b, w, ln, cs, sn, kb, jkb,
+                                     dchi, ddet, dden, p, q, kn, g, gu)
         _to_q_gradient(t, ln, gu, out[s])
     return out
 
@@ -160,12 +176,7 @@ def bend_twist_hessian(edge, node, lam, stiff):
     Each stencil's Hessian is computed on its upper triangle and mirrored."""
     n = node.shape[0]
     out = np.empty((n, 8, 8))
-    t, a, b = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
-    w, ln, cs, sn = np.empty(2), np.empty(2), np.empty(2), np.empty(2)
-    kb, jkb = np.empty(3), np.empty((3, 6))
-    dchi, ddet, dden = np.empty(6), np.empty(6), np.empty(6)
-    p, q, kn = np.empty(2), np.empty(2), np.empty(2)
-    g, gu = np.empty((3, 8)), np.empty(8)
+    t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden, p, q, kn, g, gu = _scratch()
     hu = np.empty((8, 8))
     v, df = np.empty(3), np.empty(6)
     psi, dpsi = np.empty(2), np.empty((2, 3))
@@ -174,12 +185,8 @@ def bend_twist_hessian(edge, node, lam, stiff):
     pm = np.empty((2, 3, 3))
     tmp = np.empty((8, 8))
     for s in range(n):
-        chi, det, den, r2 = _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi,
-                                    ddet, dden)
-        p[0], p[1], q[0], q[1] = node[s, 4], node[s, 5], node[s, 6], node[s, 7]
-        _kn(t, kb, kn)
-        _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn,
-                          g, lam[s], gu)
+        chi, det, den, r2 = _stencil(edge, node, lam, s, t, a, b, w, ln, cs, sn, kb, jkb,
+                                     dchi, ddet, dden, p, q, kn, g, gu)
         # Σ_k h_k ∇s_k ∇s_kᵀ (upper triangle)
         h0, h1, h2 = stiff[s, 0], stiff[s, 1], stiff[s, 2]
         for i in range(8):

@@ -171,11 +171,8 @@ def test_a_nonsymmetric_matrix_is_not_given_to_the_symmetric_solver():
     assert np.abs(a @ factor.solve(b) - b).max() < 1e-10
 
 
-def test_the_direct_solver_measures_a_wide_patterns_bandwidth_once(monkeypatch):
-    """'auto' remembers the patterns it found too wide for the banded LU (measuring the
-    bandwidth cost 0.14 s of each ~0.9 s factorisation of the 78 k-dof tangent): the
-    same pattern with other numbers is not measured again and solves as before; a banded
-    matrix still gets the banded LU, and a new wide pattern is measured."""
+def _count_bandwidth_measures(monkeypatch) -> list:
+    """The shapes of the matrices whose bandwidth solver.linear measures from now on."""
     import solver.linear as linear
 
     calls = []
@@ -186,6 +183,17 @@ def test_the_direct_solver_measures_a_wide_patterns_bandwidth_once(monkeypatch):
         return measure(a)
 
     monkeypatch.setattr(linear, "half_bandwidths", counting)
+    return calls
+
+
+def test_the_direct_solver_measures_a_wide_patterns_bandwidth_once(monkeypatch):
+    """'auto' remembers the patterns it found too wide for the banded LU (measuring the
+    bandwidth cost 0.14 s of each ~0.9 s factorisation of the 78 k-dof tangent): the
+    same pattern with other numbers is not measured again and solves as before; a banded
+    matrix still gets the banded LU, and a new wide pattern is measured."""
+    import solver.linear as linear
+
+    calls = _count_bandwidth_measures(monkeypatch)
     solver = linear.DirectSolver("auto")
     wide = sp.random(200, 200, density=0.05, random_state=3, format="csr")
     wide = (wide + wide.T + sp.identity(200) * 20.0).tocsr()
@@ -213,14 +221,7 @@ def test_the_direct_solver_keeps_a_banded_patterns_layout(monkeypatch):
     a = _banded_matrix()
     b = np.random.default_rng(5).standard_normal(300)
     fresh = {scale: linear.factorize(a * scale).solve(b) for scale in (1.0, 2.0, 3.0)}
-    calls = []
-    measure = linear.half_bandwidths
-
-    def counting(a):
-        calls.append(a.shape)
-        return measure(a)
-
-    monkeypatch.setattr(linear, "half_bandwidths", counting)
+    calls = _count_bandwidth_measures(monkeypatch)
     solver = linear.DirectSolver("auto")
     for scale, x in fresh.items():
         factor = solver.factorize(a * scale)
