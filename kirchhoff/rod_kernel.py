@@ -121,24 +121,40 @@ def _kn(t, kb, kn):
 
 
 @njit(cache=True, nogil=True)
+def _stencil(edge, node, lam, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden, p, q,
+             kn, g, gu):
+    """Stencil s's values into the work arrays (_scratch), its strain gradients into g
+    and ∇_u F into gu; returns (χ, D, Q, D² + Q²)."""
+    chi, det, den, r2 = _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet,
+                                dden)
+    p[0], p[1], q[0], q[1] = node[s, 4], node[s, 5], node[s, 6], node[s, 7]
+    _kn(t, kb, kn)
+    _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn, g,
+                      lam[s], gu)
+    return chi, det, den, r2
+
+
+@njit(cache=True, nogil=True)
+def _scratch():
+    """One stencil's work arrays, shared by the gradient and the Hessian: t, a, b (2, 3);
+    w, length, cos, sin (2,); kb (3,); J_kb (3, 6); ∇χ, ∇D, ∇Q (6,); p, q, kb·n (2,);
+    the strain gradients (3, 8) and ∇_u F (8,)."""
+    return (np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3)), np.empty(2), np.empty(2),
+            np.empty(2), np.empty(2), np.empty(3), np.empty((3, 6)), np.empty(6),
+            np.empty(6), np.empty(6), np.empty(2), np.empty(2), np.empty(2),
+            np.empty((3, 8)), np.empty(8))
+
+
+@njit(cache=True, nogil=True)
 def bend_twist_gradient(edge, node, lam):
     """∇_q F (S, 8); edge (N, 13), node (S, 10), lam (S, 3) as in
     rod_derivatives.bend_twist_gradient."""
     n = node.shape[0]
     out = np.empty((n, 8))
-    t, a, b = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
-    w, ln, cs, sn = np.empty(2), np.empty(2), np.empty(2), np.empty(2)
-    kb, jkb = np.empty(3), np.empty((3, 6))
-    dchi, ddet, dden = np.empty(6), np.empty(6), np.empty(6)
-    p, q, kn = np.empty(2), np.empty(2), np.empty(2)
-    g, gu = np.empty((3, 8)), np.empty(8)
+    t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden, p, q, kn, g, gu = _scratch()
     for s in range(n):
-        chi, det, den, r2 = _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi,
-                                    ddet, dden)
-        p[0], p[1], q[0], q[1] = node[s, 4], node[s, 5], node[s, 6], node[s, 7]
-        _kn(t, kb, kn)
-        _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn,
-                          g, lam[s], gu)
+        chi, det, den, r2 = _stencil(edge, node, lam, s, t, a, b, w, ln, cs, sn, kb, jkb,
+                                     dchi, ddet, dden, p, q, kn, g, gu)
         _to_q_gradient(t, ln, gu, out[s])
     return out
 
@@ -160,12 +176,7 @@ def bend_twist_hessian(edge, node, lam, stiff):
     Each stencil's Hessian is computed on its upper triangle and mirrored."""
     n = node.shape[0]
     out = np.empty((n, 8, 8))
-    t, a, b = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
-    w, ln, cs, sn = np.empty(2), np.empty(2), np.empty(2), np.empty(2)
-    kb, jkb = np.empty(3), np.empty((3, 6))
-    dchi, ddet, dden = np.empty(6), np.empty(6), np.empty(6)
-    p, q, kn = np.empty(2), np.empty(2), np.empty(2)
-    g, gu = np.empty((3, 8)), np.empty(8)
+    t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden, p, q, kn, g, gu = _scratch()
     hu = np.empty((8, 8))
     v, df = np.empty(3), np.empty(6)
     psi, dpsi = np.empty(2), np.empty((2, 3))
@@ -174,12 +185,8 @@ def bend_twist_hessian(edge, node, lam, stiff):
     pm = np.empty((2, 3, 3))
     tmp = np.empty((8, 8))
     for s in range(n):
-        chi, det, den, r2 = _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi,
-                                    ddet, dden)
-        p[0], p[1], q[0], q[1] = node[s, 4], node[s, 5], node[s, 6], node[s, 7]
-        _kn(t, kb, kn)
-        _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn,
-                          g, lam[s], gu)
+        chi, det, den, r2 = _stencil(edge, node, lam, s, t, a, b, w, ln, cs, sn, kb, jkb,
+                                     dchi, ddet, dden, p, q, kn, g, gu)
         # Σ_k h_k ∇s_k ∇s_kᵀ (upper triangle)
         h0, h1, h2 = stiff[s, 0], stiff[s, 1], stiff[s, 2]
         for i in range(8):
@@ -362,12 +369,31 @@ def scatter_gradient(g_loc, g_stretch, n_dofs):
     return g
 
 
+def _filled_entries():
+    """Which entries (a, b) of a stencil's 11 × 11 dof block scatter_hessian computes
+    (the others are their mirrors): x0, x1, x2 at 0–2, 4–6, 8–10, θ0, θ1 at 3, 7."""
+    f = np.zeros((11, 11), dtype=np.bool_)
+    x = (slice(0, 3), slice(4, 7), slice(8, 11))
+    for i, rows in enumerate(x):
+        for cols in x[i:]:
+            f[rows, cols] = True
+        f[rows, 3] = f[rows, 7] = True
+    f[3, 3] = f[3, 7] = f[7, 7] = True
+    return f
+
+
+_FILLED = _filled_entries()
+
+
 @njit(cache=True, nogil=True)
 def scatter_hessian(h_loc, t, length, rest, k, positions, nnz):
     """The rod's Hessian as the data (nnz,) of its CSR pattern: each stencil's ∇²_q F
     (8, 8) with its edges' stretching Hessians added (as in scatter_gradient), mapped to
-    its 11 dofs (upper triangle, mirrored: exactly symmetric) and added at
-    ``positions`` (S, 11, 11), the CSR index of each pair of the stencil's dofs."""
+    its 11 dofs and added at ``positions`` (S, 11, 11), the CSR index of each pair of the
+    stencil's dofs. The map written out by blocks: with A, B, C the (e0, e0), (e0, e1),
+    (e1, e1) blocks, H[x0, x1] = B − A, H[x1, x1] = A − B − Bᵀ + C, H[x1, x2] = B − C …
+    (e0 = x1 − x0, e1 = x2 − x1); each pair of mirrored entries gets one value, so H is
+    exactly symmetric."""
     data = np.zeros(nnz)
     n = h_loc.shape[0]
     hq = np.empty((8, 8))
@@ -379,17 +405,28 @@ def scatter_hessian(h_loc, t, length, rest, k, positions, nnz):
         _add_stretch(t, length, rest, k, s, 0, hq)
         if s == n - 1:
             _add_stretch(t, length, rest, k, n, 1, hq)
+        for r in range(3):
+            for c in range(3):
+                a_ = hq[r, c]
+                b_ = hq[r, 3 + c]
+                bt = hq[3 + r, c]
+                c_ = hq[3 + r, 3 + c]
+                hd[r, c] = a_  # x0 x0
+                hd[r, 4 + c] = b_ - a_  # x0 x1
+                hd[r, 8 + c] = -b_  # x0 x2
+                hd[4 + r, 4 + c] = a_ - b_ - bt + c_  # x1 x1
+                hd[4 + r, 8 + c] = b_ - c_  # x1 x2
+                hd[8 + r, 8 + c] = c_  # x2 x2
+            for m, col in ((6, 3), (7, 7)):  # θ0, θ1
+                p0, p1 = hq[r, m], hq[3 + r, m]
+                hd[r, col] = -p0
+                hd[4 + r, col] = p0 - p1
+                hd[8 + r, col] = p1
+        hd[3, 3], hd[3, 7], hd[7, 7] = hq[6, 6], hq[6, 7], hq[7, 7]
         for a in range(11):
             for b in range(a, 11):
-                acc = 0.0
-                for ma in range(_NQ[a]):
-                    row = _Q_OF[a, ma]
-                    sa = _SIGN_OF[a, ma]
-                    for mb in range(_NQ[b]):
-                        acc += sa * _SIGN_OF[b, mb] * hq[row, _Q_OF[b, mb]]
-                hd[a, b] = acc
-                hd[b, a] = acc
-        for a in range(11):
-            for b in range(11):
-                data[positions[s, a, b]] += hd[a, b]
+                v = hd[a, b] if _FILLED[a, b] else hd[b, a]
+                data[positions[s, a, b]] += v
+                if b != a:
+                    data[positions[s, b, a]] += v
     return data
