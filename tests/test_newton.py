@@ -47,7 +47,10 @@ def test_quadratic_convergence():
 
 def test_tolerance_is_relative_to_the_reactions():
     """Energies in other units (×1e6) converge in the same iterations to the same state:
-    the test ‖g_f‖ ≤ tol·‖g_c‖ has no absolute force in it."""
+    the test ‖g_f‖ ≤ tol·‖g_c‖ has no absolute force in it. The ×1e6 rounds otherwise,
+    but the counts cannot part: the last two residuals are 37 times above and 2e4 times
+    below the tolerance (3.7e-9 and 4e-15 of ‖g_c‖ against 1e-10, measured under the
+    SkylakeX, Haswell and Sandybridge kernels alike)."""
 
     class Scaled(Chain):
         def energy(self, x):
@@ -229,7 +232,9 @@ def test_stall_limit_gives_up_on_slow_newton():
 def test_chord_steps_reach_the_same_minimum_with_fewer_factorisations():
     """The same descent off the column's saddle with one factorisation per step and with
     up to four chord steps per factorisation: the minimum is the same (1e-9 rad, the
-    tolerance above), and the chord steps never need more factorisations."""
+    tolerance above), and the chord steps never need more factorisations (measured 9
+    and 9; each run's last residual is 4 and 200 times below the tolerance, its one
+    before 60 and 3 700 times above, far from the round-off of ~1e-16 of ‖g_c‖)."""
     m = Column()
     _, keff, theta, _ = column_exact(m)
     w = 0.5
