@@ -233,8 +233,9 @@ def test_chord_steps_reach_the_same_minimum_with_fewer_factorisations():
     """The same descent off the column's saddle with one factorisation per step and with
     up to four chord steps per factorisation: the minimum is the same (1e-9 rad, the
     tolerance above), and the chord steps never need more factorisations (measured 9
-    and 9; each run's last residual is 4 and 200 times below the tolerance, its one
-    before 60 and 3 700 times above, far from the round-off of ~1e-16 of ‖g_c‖)."""
+    and 9; without and with chord steps the last residuals are 200 and 4 times below
+    the tolerance, the ones before 60 and 3 700 times above it, and the round-off is
+    ~1e-16 of ‖g_c‖)."""
     m = Column()
     _, keff, theta, _ = column_exact(m)
     w = 0.5
