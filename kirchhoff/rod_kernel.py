@@ -21,6 +21,8 @@ flops per stencil in registers (benchmarks/rod_bench.py calls).
 Compiled on first use with ``cache=True`` (the machine code is kept in __pycache__ beside
 this file and reused by later processes). No fastmath: the sums are evaluated in the
 order written, so the results do not depend on the compiler's vectorisation choices.
+error_model="numpy": a division by zero gives inf or NaN as numpy's does (the rod's
+admissibility test then rejects the state) instead of raising inside the kernel.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from numba import njit
 __all__ = ["bend_twist_gradient", "bend_twist_hessian"]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden):
     """Fill the stencil's per-edge values (t, a, b (2, 3); w, length, cos, sin (2,)),
     kb (3,), J_kb (3, 6), ∇χ, ∇D, ∇Q (6,) for stencil s; returns (χ, D, Q, r²)."""
@@ -74,7 +76,7 @@ def _common(edge, node, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden):
     return chi, det, den, r2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _strain_gradients(t, a, b, w, cs, sn, kb, jkb, p, q, kn, g):
     """∇_u of (κ1, κ2, τ) into g (3, 8) (rod_derivatives._Stencils._strain_gradients);
     g[2, 0:6] holds ∇φ on entry."""
@@ -102,7 +104,7 @@ def _strain_gradients(t, a, b, w, cs, sn, kb, jkb, p, q, kn, g):
     g[2, 6], g[2, 7] = -1.0, 1.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r2, kn,
                       g, lam_s, gu):
     """∇_u F of one stencil into gu (8,), its strain gradients into g (3, 8)."""
@@ -114,13 +116,13 @@ def _stencil_gradient(t, a, b, w, cs, sn, kb, jkb, p, q, ddet, dden, den, det, r
         gu[c] = lam_s[0] * g[0, c] + lam_s[1] * g[1, c] + lam_s[2] * g[2, c]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _kn(t, kb, kn):
     for j in range(2):
         kn[j] = kb[2] + kb[0] * t[j, 0] + kb[1] * t[j, 1] + kb[2] * t[j, 2]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _stencil(edge, node, lam, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dden, p, q,
              kn, g, gu):
     """Stencil s's values into the work arrays (_scratch), its strain gradients into g
@@ -134,7 +136,7 @@ def _stencil(edge, node, lam, s, t, a, b, w, ln, cs, sn, kb, jkb, dchi, ddet, dd
     return chi, det, den, r2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _scratch():
     """One stencil's work arrays, shared by the gradient and the Hessian: t, a, b (2, 3);
     w, length, cos, sin (2,); kb (3,); J_kb (3, 6); ∇χ, ∇D, ∇Q (6,); p, q, kb·n (2,);
@@ -145,7 +147,7 @@ def _scratch():
             np.empty((3, 8)), np.empty(8))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def bend_twist_gradient(edge, node, lam):
     """∇_q F (S, 8); edge (N, 13), node (S, 10), lam (S, 3) as in
     rod_derivatives.bend_twist_gradient."""
@@ -159,7 +161,7 @@ def bend_twist_gradient(edge, node, lam):
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _to_q_gradient(t, ln, gu, gq):
     """∇_u → ∇_q through t = e/|e| (rod_derivatives._Stencils.to_q_gradient)."""
     for j in range(2):
@@ -169,7 +171,7 @@ def _to_q_gradient(t, ln, gu, gq):
     gq[6], gq[7] = gu[6], gu[7]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def bend_twist_hessian(edge, node, lam, stiff):
     """∇²_q F (S, 8, 8), exactly symmetric; edge, node, lam as in
     :func:`bend_twist_gradient`, stiff (S, 3) = h_k (rod_derivatives.bend_twist_hessian).
@@ -202,7 +204,7 @@ def bend_twist_hessian(edge, node, lam, stiff):
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _weighted_hessian(t, a, b, w, cs, sn, kb, jkb, p, q, dchi, ddet, dden, chi, det, den,
                       r2, kn, lam_s, hu, v, df, psi, dpsi, rho, sig, z, y6, y7):
     """Add ∇²_u (λ·s) at fixed λ to the upper triangle of hu (8, 8)
@@ -277,7 +279,7 @@ def _weighted_hessian(t, a, b, w, cs, sn, kb, jkb, p, q, dchi, ddet, dden, chi, 
         hu[6 + j, 6 + j] -= rho[j] * p[j] + sig[j] * q[j]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _to_q_hessian(t, ln, hu, gu, pm, tmp, hq):
     """∇²_u, ∇_u → ∇²_q: P ∇²_u P + Σ_i g_i ∂²t_i/∂e² (rod_derivatives._Stencils.
     to_q_hessian), into hq (8, 8): its upper triangle computed, then mirrored."""
@@ -332,7 +334,7 @@ _SIGN_OF = np.array([[-1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [1.0, -1
 _NQ = np.array([1, 1, 1, 1, 2, 2, 2, 1, 1, 1, 1], dtype=np.int64)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _add_stretch(t, length, rest, k, j, block, hq):
     """K/(2 l̄)(|e| − l̄)²'s Hessian of edge j, K/l̄ [t tᵀ + (1 − l̄/|e|)(I − t tᵀ)], added
     to hq's block (0: e0, 1: e1)."""
@@ -345,7 +347,7 @@ def _add_stretch(t, length, rest, k, j, block, hq):
             hq[o + r, o + col] += c * (tt + soft * ((1.0 if r == col else 0.0) - tt))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def scatter_gradient(g_loc, g_stretch, n_dofs):
     """The rod's gradient (n_dofs,) from the stencils' ∇_q F (S, 8) and the edges'
     stretching gradients (N, 3) (edge j is e0 of stencil j, the last edge also e1 of the
@@ -385,7 +387,7 @@ def _filled_entries():
 _FILLED = _filled_entries()
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def scatter_hessian(h_loc, t, length, rest, k, positions, nnz):
     """The rod's Hessian as the data (nnz,) of its CSR pattern: each stencil's ∇²_q F
     (8, 8) with its edges' stretching Hessians added (as in scatter_gradient), mapped to
