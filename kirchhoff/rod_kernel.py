@@ -19,7 +19,9 @@ largest share of the rod's path following (cProfile of the fig3 protocol: 109 s 
 flops per stencil in registers (benchmarks/rod_bench.py calls).
 
 Compiled on first use with ``cache=True`` (the machine code is kept in __pycache__ beside
-this file and reused by later processes). No fastmath: the sums are evaluated in the
+this file and reused by later processes): with an empty cache the first Hessian and
+contact gap of a process took 10 s of CPU (23 s wall, loaded machine), from the cache
+1.4 s including the imports. No fastmath: the sums are evaluated in the
 order written, so the results do not depend on the compiler's vectorisation choices.
 error_model="numpy": a division by zero gives inf or NaN as numpy's does (the rod's
 admissibility test then rejects the state) instead of raising inside the kernel.
