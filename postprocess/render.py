@@ -109,6 +109,22 @@ def _plotter(camera: _Camera):
     return p
 
 
+def _close(plotter) -> None:
+    """Close a rendering's plotter and let it go. Why not plotter.close() alone: while
+    sphinx-gallery builds the docs (pyvista.BUILDING_GALLERY, docs/conf.py), pyvista
+    keeps every closed plotter for the gallery's image scraper, which then fails on it
+    ('This plotter is closed and unable to save a screenshot') in any gallery example
+    that runs the post stage; these renderings are the run's own files, not figures."""
+    import pyvista as pv
+
+    building = pv.BUILDING_GALLERY
+    pv.BUILDING_GALLERY = False
+    try:
+        plotter.close()
+    finally:
+        pv.BUILDING_GALLERY = building
+
+
 def _draw(plotter, surface, camera: _Camera, text: str) -> np.ndarray:
     plotter.clear()
     plotter.add_mesh(surface, scalars="rgb", rgb=True, smooth_shading=True,
@@ -148,7 +164,7 @@ def render_states(results: Path, frames: list[tuple[float, str]], history: dict,
             Image.fromarray(img).save(path)
             written.append(path)
     finally:
-        plotter.close()
+        _close(plotter)
     return written
 
 
@@ -211,7 +227,7 @@ def render_animation(results: Path, frames: list[tuple[float, str]], history: di
             img = _draw(plotter, _surface(results / name), camera, text)
             images.append(Image.fromarray(img).convert("P", palette=Image.ADAPTIVE, colors=64))
     finally:
-        plotter.close()
+        _close(plotter)
     path = out / "unwinding.gif"
     images[0].save(path, save_all=True, append_images=images[1:], duration=duration_ms,
                    loop=0, optimize=True)

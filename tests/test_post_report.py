@@ -208,3 +208,20 @@ def test_frame_centerline_is_the_helix_in_the_natural_state(posted):
     helix = np.column_stack([g.radius * np.cos(theta), g.radius * np.sin(theta), g.c * theta])
     assert c == pytest.approx(helix, abs=1e-9)
     assert isinstance(cdir, CaseDir)
+
+
+def test_post_leaves_no_closed_plotter_for_a_gallery_build(tmp_path, monkeypatch):
+    # while sphinx-gallery builds the docs (pyvista.BUILDING_GALLERY, docs/conf.py) pyvista
+    # keeps every closed plotter for its image scraper, which failed on the renderings'
+    # closed plotters in the gallery's ci example when it ran the post stage itself:
+    # "This plotter is closed and unable to save a screenshot"
+    import pyvista as pv
+    from pyvista.plotting import plotter as pv_plotter
+
+    monkeypatch.setattr(pv, "BUILDING_GALLERY", True)
+    before = set(pv_plotter._ALL_PLOTTERS)
+    cdir, case, _ = build_case_dir(tmp_path / "case")
+    written = postprocess_case(case, cdir)
+    assert any(p.name.startswith("state_") for p in written)  # the renderings ran
+    left = [p for k, p in pv_plotter._ALL_PLOTTERS.items() if k not in before]
+    assert not [p for p in left if p._closed]
