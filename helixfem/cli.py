@@ -7,6 +7,7 @@
     helixfem run [CASE]        all of them in order (no CASE: the paper's rod in a new folder)
     helixfem sweep SWEEP       many variants of a base case, through dask.distributed
     helixfem compare CASE...   several cases side by side (the paper's Fig. 2, a table)
+    helixfem phase-diagram SWEEP...  the phase diagram (Fig. 1(b)) and its table from sweeps
 
 Exit status:
 
@@ -144,6 +145,12 @@ def cmd_sweep(sweep_file: str, scheduler: str | None, workers: int) -> int:
     return run_sweep(sweep_file, scheduler=scheduler, workers=workers, say=_say)
 
 
+def cmd_phase_diagram(sweep_files: list[str], output: str) -> int:
+    from helixfem.phase_outputs import phase_diagram_command
+
+    return phase_diagram_command(sweep_files, output, say=_say)
+
+
 # ---------------------------------------------------------------------------- parser
 
 
@@ -186,6 +193,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="address of an existing dask scheduler (default: a LocalCluster)")
     sp.add_argument("--workers", type=int, default=2,
                     help="workers of the LocalCluster (ignored with --scheduler)")
+    sp = sub.add_parser("phase-diagram",
+                        help="the phase diagram (Fig. 1(b)) and its table from sweeps' outputs")
+    sp.add_argument("sweeps", nargs="+", help="sweep TOML files already run by helixfem sweep")
+    sp.add_argument("--output", default="phase-diagram",
+                    help="folder for phase_diagram.png, phase_table.csv, phase_table.md "
+                    "(default: ./phase-diagram)")
     sp = sub.add_parser("compare", help="several cases side by side: T(n), M(n) and a table")
     sp.add_argument("cases", nargs="+", help="case directories with results")
     sp.add_argument("--output", default="compare",
@@ -226,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
             code = cmd_compare(args.cases, args.output, args.overwrite)
         elif args.command == "sweep":
             code = cmd_sweep(args.sweep, args.scheduler, args.workers)
+        elif args.command == "phase-diagram":
+            code = cmd_phase_diagram(args.sweeps, args.output)
         else:
             code = cmd_run(args.case, args.resume, args.overwrite)
     except CaseError as exc:

@@ -12,7 +12,12 @@ file system that the workers share with this machine.
 When the tasks are back, OUTPUT/sweep.csv holds one row per variant (the varied keys and
 the summaries of helixfem.sweep_summary), OUTPUT/sweep.md the same as a short table, and
 OUTPUT/plots/ the figures (the phase diagram of vertical trajectories over the biphasic
-boundaries, and the summaries against the first varied key).
+boundaries, and the summaries against the first varied key). When variants are horizontal
+trajectories (the paper's protocol), OUTPUT/phase_table.csv and .md and
+plots/phase_diagram_horizontal.png give their injection and absorption points
+(helixfem.phase_outputs), and a warning names every height with states in self-contact.
+A finished variant is not run again, but its summary is made anew from its results, so
+that what a newer helixfem summarises reaches it.
 
 The sweep holds the lock of OUTPUT (helixfem.lock) while it runs, so that two sweeps
 never share an output, and each task the lock of its variant's directory, so that no
@@ -55,7 +60,7 @@ def plan_sweep(sweep: Sweep, say: Say = print) -> tuple[list[dict], dict[str, di
         cdir = sweep.output / v.name
         status, marker = marker_status(cdir, v.hash, sweep.stages)
         if status == "finished":
-            finished[v.name] = marker
+            finished[v.name] = _resummarised(cdir, v, marker, say)
             continue
         done = list(marker.get("stages", [])) if status == "partial" and marker else []
         todo = [s for s in sweep.stages if s not in done]
@@ -80,6 +85,23 @@ def plan_sweep(sweep: Sweep, say: Say = print) -> tuple[list[dict], dict[str, di
             "seconds": dict((marker or {}).get("seconds", {})) if status == "partial" else {},
         })
     return tasks, finished
+
+
+def _resummarised(cdir: Path, v: Variant, marker: dict, say: Say) -> dict:
+    """The marker of a finished variant with its summary made anew from its results (a
+    few CSV files: cheap), so that the quantities a newer helixfem summarises reach the
+    variants run before it; the marker's own summary when that fails."""
+    from helixfem.sweep_summary import summarise_case
+
+    old = dict(marker.get("summary") or {})
+    try:
+        new = summarise_case(v.case, cdir / "results", v.trajectory)
+    except Exception as exc:  # a damaged result file: keep what the run recorded
+        say(f"sweep: variant {v.name}: its results cannot be summarised again "
+            f"({type(exc).__name__}: {exc}); the recorded summary is used")
+        return marker
+    mesh = {k: val for k, val in old.items() if k.startswith("mesh_")}
+    return {**marker, "summary": {**mesh, **new}}
 
 
 def _header(sweep: Sweep, v: Variant) -> str:
@@ -218,6 +240,10 @@ def _columns(rows: list[dict], first: list[str]) -> list[str]:
     return cols + sorted(rest, key=lambda k: (rank(k), rest.index(k)))
 
 
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _cell(v) -> str:
     from solver.output import format_value
 
@@ -254,7 +280,8 @@ def write_sweep_outputs(sweep: Sweep, rows: list[dict], say: Say = print) -> lis
         c.endswith(s) for s in ("_torque_plateau", "_n_injection", "_n_absorption",
                                 "_torque_end", "_tension_end", "_z_vanish_over_L",
                                 "_z_vanish_bracket", "boundary_z_over_L", "_minus_boundary",
-                                "mesh_dofs"))]
+                                "mesh_dofs", "_injection_n_over_n0", "_absorption_n_over_n0",
+                                "_contact_states", "eq6_plateau_torque"))]
     main = [c for c in main if c in first or any(_short(r.get(c)) for r in rows)]
     md = [f"# Sweep {sweep.file.name}", "", *([sweep.description, ""] if sweep.description else []),
           "| " + " | ".join(main) + " |", "|" + "---|" * len(main)]
@@ -278,6 +305,14 @@ def write_sweep_outputs(sweep: Sweep, rows: list[dict], say: Say = print) -> lis
         written.append(plot_phase_diagram(boundary, rows, g.z0 / g.length,
                                           plots / "phase_diagram.png",
                                           title=f"{sweep.file.name}: n0 = {g.coils:g}"))
+    if any(_is_number(r.get("unwind_z_over_L")) for r in rows):
+        # horizontal trajectories: the phase-diagram table and figure of this sweep alone
+        from helixfem.phase_outputs import sweep_boundary, write_phase_outputs
+
+        g = sweep.variants[0].case.geometry
+        written += write_phase_outputs(rows, sweep_boundary(sweep), g.z0 / g.length,
+                                       sweep.output, plots / "phase_diagram_horizontal.png",
+                                       f"{sweep.file.name}: n0 = {g.coils:g}", say)
     p = plot_sweep_quantities(rows, list(sweep.keys), plots / "summary.png",
                               title=sweep.file.name)
     if p is not None:

@@ -14,7 +14,13 @@ Pure functions on the tables of postprocess.tables (dicts of columns). One model
     vanish_to          the state left behind, '+' or '-'
 
 and the biphasic boundary crossed by a vertical trajectory, read off phase_diagram.csv:
-    boundary_z_over_L  z/L where the mixed state ends at the trajectory's n/n0.
+    boundary_z_over_L  z/L where the mixed state ends at the trajectory's n/n0;
+
+and for a horizontal trajectory (the paper's protocol, ending with an unwinding at fixed
+z) the points of postprocess.phase_points: per model the injection and absorption (n,
+n/n0, kind, jump of M, energy released, whether that state is in self-contact), the mean
+plateau torque beside the biphasic model's at the same n, the states in self-contact, and
+unwind_z_over_L and eq6_plateau_torque.
 """
 
 from __future__ import annotations
@@ -194,16 +200,20 @@ def summarise_case(case, results_dir: str | Path, trajectory: dict | None = None
     """One flat dict of the summaries of every model table in ``results_dir``, keys
     prefixed by the model (biphasic_, rod_, fe_), plus the biphasic boundary crossed by a
     vertical ``trajectory`` when phase_diagram.csv is there."""
+    from postprocess.phase_points import horizontal_points
     from postprocess.tables import read_optional
 
     results_dir = Path(results_dir)
     out: dict = {}
-    for model, fname in MODEL_FILES.items():
-        table = read_optional(results_dir / fname)
+    tables = {m: read_optional(results_dir / f) for m, f in MODEL_FILES.items()}
+    for model, table in tables.items():
         if table is None:
             continue
         for key, value in summarise_table(table, case, trajectory).items():
             out[f"{model}_{key}"] = value
+    # a horizontal trajectory (the paper's protocol): its points of the phase diagram
+    out.update(horizontal_points(case, {m: t for m, t in tables.items()
+                                        if t is not None and len(t.get("n", []))}))
     pd = read_optional(results_dir / "phase_diagram.csv")
     if trajectory is not None and pd is not None and "z_over_L" in pd:
         x = trajectory["n_over_n0"]

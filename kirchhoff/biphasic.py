@@ -469,7 +469,8 @@ def write_biphasic_results(case: Case, results_dir, *, step: float = 0.005,
 
     biphasic.csv                 along the case's protocol (PROFILE_COLUMNS)
     phase_diagram.csv            the case's rod at ``z_over_L_values`` (default 100
-                                 heights in (0, 1), see default_z_over_L_grid),
+                                 heights in (0, 1), see default_z_over_L_grid, and
+                                 the heights z/L of the protocol's waypoints),
                                  PHASE_DIAGRAM_COLUMNS
     biphasic_paper_profiles.csv  the paper's rod unwound from n0 to −n0 at the z/L of
                                  its Fig. 2 (0.93, 0.88, 0.82), PROFILE_COLUMNS
@@ -483,7 +484,13 @@ def write_biphasic_results(case: Case, results_dir, *, step: float = 0.005,
     L = rod.length
     waypoints = [(n, zl * L) for n, zl in case.protocol.waypoints(case.geometry)]
     written = [_write_csv(results_dir / "biphasic.csv", profile(rod, waypoints, step))]
-    zl = default_z_over_L_grid(rod) if z_over_L_values is None else z_over_L_values
+    if z_over_L_values is None:
+        # the protocol's own heights too, so that a horizontal trajectory's boundary
+        # points are rows of the table, not interpolated between them
+        own = [zl for _, zl in case.protocol.waypoints(case.geometry) if 0.0 < zl < 1.0]
+        zl = np.union1d(default_z_over_L_grid(rod), own)
+    else:
+        zl = z_over_L_values
     written.append(_write_csv(results_dir / "phase_diagram.csv", phase_diagram(rod, zl)))
     paper = paper_rod()
     parts = [profile(paper, [(paper.n0, z * paper.length), (-paper.n0, z * paper.length)],

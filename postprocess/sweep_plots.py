@@ -42,11 +42,9 @@ def _num(v) -> float:
     return x
 
 
-def plot_phase_diagram(boundary: dict | None, rows: list[dict], z0_over_L: float, out: Path,
-                       title: str = "") -> Path:
-    """Vertical trajectories and the z/L where each model's perversion vanished, over the
-    biphasic boundaries (``boundary``: columns of phase_diagram.csv, or None)."""
-    fig, ax = plt.subplots(figsize=(7, 6))
+def draw_boundaries(ax, boundary: dict | None, z0_over_L: float) -> None:
+    """The biphasic boundaries and τ₋ = 0 line of ``boundary`` (phase_diagram.csv's
+    columns, or None), the natural height z0/L and the natural state (1, z0/L)."""
     if boundary is not None and "z_over_L" in boundary:
         zb = np.asarray(boundary["z_over_L"], float)
         for col, style in (("n_over_n0_upper", dict(color="C3", lw=2)),
@@ -58,7 +56,15 @@ def plot_phase_diagram(boundary: dict | None, rows: list[dict], z0_over_L: float
                          "n_over_n0_contact": "biphasic τ₋ = 0 (self-contact below)"}.get(col)
                 ax.plot(x, zb, label=label, **style)
     ax.axhline(z0_over_L, color="0.4", ls=":", lw=1, label=f"z0/L = {z0_over_L:.3f}")
-    ax.plot([1.0], [z0_over_L], "ko", ms=6)
+    ax.plot([1.0], [z0_over_L], "ko", ms=6, label="natural state (n0, z0)")
+
+
+def plot_phase_diagram(boundary: dict | None, rows: list[dict], z0_over_L: float, out: Path,
+                       title: str = "") -> Path:
+    """Vertical trajectories and the z/L where each model's perversion vanished, over the
+    biphasic boundaries (``boundary``: columns of phase_diagram.csv, or None)."""
+    fig, ax = plt.subplots(figsize=(7, 6))
+    draw_boundaries(ax, boundary, z0_over_L)
     seen = set()
     for r in rows:
         x = _num(r.get("trajectory.n_over_n0"))

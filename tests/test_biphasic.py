@@ -377,7 +377,10 @@ def test_results_files_and_plots(tmp_path):
     pd = read_table(paths[1])
     assert list(pd)[:4] == ["z_over_L", "n_over_n0_upper", "n_over_n0_lower",
                             "n_over_n0_contact"]
-    assert len(pd["z_over_L"]) == 100
+    # the 100 heights of the grid and the protocol's own (n0, z0/L) -> (n0, 0.82) -> (-n0, 0.82)
+    grid = bp.default_z_over_L_grid(bp.BiphasicRod.from_case(case))
+    assert len(grid) == 100 and 0.82 not in grid
+    assert len(pd["z_over_L"]) == 102 and 0.82 in pd["z_over_L"]
     paper = read_table(paths[2])
     assert sorted(set(np.round(paper["z_over_L"], 12))) == [0.82, 0.88, 0.93]
     pngs = plot_biphasic(case, tmp_path / "results", tmp_path / "plots")
