@@ -40,6 +40,20 @@ def test_which_protocols_are_horizontal():
     assert pp.horizontal_height(case_from_dict({**CI, "protocol": stretch})) is None
 
 
+def test_the_repositorys_horizontal_sweeps_load():
+    from helixfem.sweep_spec import load_sweep
+
+    fe = load_sweep(CASES / "sweeps" / "phase-horizontal-fe.toml")
+    assert fe.stages == ("mesh", "solve", "kirchhoff", "post")
+    assert [pp.horizontal_height(v.case) for v in fe.variants] == [0.93, 0.88, 0.82, 0.75,
+                                                                   0.65, 0.55]
+    assert {v.case.mesh.elements_per_coil for v in fe.variants} == {24}  # the default mesh
+    rod = load_sweep(CASES / "sweeps" / "phase-horizontal-rod.toml")
+    heights = sorted(pp.horizontal_height(v.case) for v in rod.variants)
+    assert heights == pytest.approx(np.arange(0.40, 0.951, 0.05), abs=1e-12)
+    assert rod.stages == ("kirchhoff",)
+
+
 def rod_table(case, gaps=None):
     """A rod.csv-like table: the stretch at n0, then the unwinding at z with (+) rows, a
     bifurcation into the mixed state at n = 1.3 (M −0.12 → −0.05, 0.015 N·mm released),
