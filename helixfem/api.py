@@ -164,9 +164,21 @@ def kirchhoff(case: Case | str | Path, directory: str | Path, *,
     CaseError
         Bad input (see :func:`mesh`); FE results in the directory made from other
         physics (the message names each changed key).
+    SolveError
+        The Kirchhoff rod's path follower had to stop (its message names the state);
+        what it wrote before is kept.
     """
+    from solver.path import PathError
+
     with _case_directory(case, directory, overwrite, "kirchhoff") as (cdir, case):
-        _stages.kirchhoff_stage(cdir, case, overwrite=overwrite, say=_log.info)
+        try:
+            _stages.kirchhoff_stage(cdir, case, overwrite=overwrite, say=_log.info)
+        except PathError as exc:
+            # the rod's follower had to stop (e.g. a snap it cannot cross): said as the
+            # solve says it, one message, not a traceback
+            message = f"the Kirchhoff rod stopped: {exc}"
+            _log.error(f"kirchhoff: {message}")
+            raise SolveError(message, cdir.root) from exc
     return open_results(cdir.root)
 
 

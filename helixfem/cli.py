@@ -105,7 +105,10 @@ def cmd_kirchhoff(case_path: str, overwrite: bool) -> int:
     from helixfem.casedir import open_case
 
     _, case = open_case(case_path)
-    api.kirchhoff(case, case_path, overwrite=overwrite)
+    try:
+        api.kirchhoff(case, case_path, overwrite=overwrite)
+    except api.SolveError:  # the stage said why
+        return EXIT_FAILED
     return 0
 
 

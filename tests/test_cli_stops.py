@@ -1,0 +1,26 @@
+"""The command line when a model's path follower has to stop: exit status 1, one message
+naming the state, no traceback (README.md, exit status)."""
+
+import kirchhoff.rod
+from helixfem.cli import main
+from solver.path import PathError, PathResult
+
+
+def test_a_kirchhoff_rod_that_stops_is_exit_1_with_one_message(tmp_path, monkeypatch,
+                                                              capsys):
+    # the Kirchhoff rod of the paper's rod at z/L <= 0.65 stops at its injection's
+    # critical point (docs/results.md, the phase diagram): that stop, without its 2 min
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text("[geometry]\ncoils = 3.0\n[rod]\nelements_per_coil = 12\n")
+
+    def stops(case_, results_dir, *args, **kwargs):
+        raise PathError("path following stopped on stage 1 going from n = 4.9286769 ...: "
+                        "unstable state after 1 iterations", 4.93, 154.1, 1,
+                        PathResult([], [], None, False))
+
+    monkeypatch.setattr(kirchhoff.rod, "write_rod_results", stops)
+    assert main(["kirchhoff", str(case)]) == 1
+    out, err = capsys.readouterr()  # the command's messages are its lines on stdout
+    assert out.count("the Kirchhoff rod stopped: path following stopped on stage 1") == 1
+    assert "Traceback" not in out + err
