@@ -27,6 +27,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from .sweep_plots import draw_boundaries  # noqa: E402
+from .tables import cell_float  # noqa: E402
 
 __all__ = ["plot_phase_figure"]
 
@@ -40,18 +41,11 @@ CONTACT = dict(color="m", alpha=0.35, lw=6, solid_capstyle="butt", zorder=1)
 RING = dict(ls="none", marker="o", ms=14, mfc="none", mec="m", mew=1.5, zorder=4)
 
 
-def _num(v) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 def _vertical_path(r: dict, z0_over_L: float) -> tuple[list[float], list[float]] | None:
-    x, zs, ze = (_num(r.get(f"trajectory.{k}")) for k in ("n_over_n0", "z_start", "z_end"))
+    x, zs, ze = (cell_float(r.get(f"trajectory.{k}")) for k in ("n_over_n0", "z_start", "z_end"))
     if not all(map(math.isfinite, (x, zs, ze))):
         return None
-    via = _num(r.get("trajectory.n_via_over_n0"))
+    via = cell_float(r.get("trajectory.n_via_over_n0"))
     xs = [1.0, 1.0] + ([via] if math.isfinite(via) else []) + [x, x]
     zs_ = [z0_over_L, zs] + ([zs] if math.isfinite(via) else []) + [zs, ze]
     return xs, zs_
@@ -85,31 +79,32 @@ def plot_phase_figure(boundary: dict | None, table: list[dict], vertical: list[d
         z = r["z_over_L"]
         ax.plot([1.0, 1.0, -1.0], [z0_over_L, z, z], **PATH)
         for model in STYLE:
-            lo, hi = _num(r.get(f"contact_from_{model}")), _num(r.get(f"contact_to_{model}"))
+            lo = cell_float(r.get(f"contact_from_{model}"))
+            hi = cell_float(r.get(f"contact_to_{model}"))
             if math.isfinite(lo) and math.isfinite(hi):
                 ax.plot([lo, hi] if hi > lo else [lo - 0.005, lo + 0.005], [z, z],
                         label=None if "band" in labelled else
                         "self-contact along the unwinding", **CONTACT)
                 labelled.add("band")
-            stop = _num(r.get(f"stopped_at_{model}"))
+            stop = cell_float(r.get(f"stopped_at_{model}"))
             if math.isfinite(stop):
                 st = {k: v for k, v in STYLE[model].items() if k != "label"}
                 label = f"{STYLE[model]['label']}: stopped here (run failed)"
                 ax.plot([stop], [z], ls="none", mew=1.5, zorder=3, **{**st, "marker": "X",
                         "mfc": "none"}, label=None if label in labelled else label)
                 labelled.add(label)
-            mark(model, _num(r.get(f"injection_{model}")), z, True,
+            mark(model, cell_float(r.get(f"injection_{model}")), z, True,
                  bool(r.get(f"injection_contact_{model}")), "injection")
-            mark(model, _num(r.get(f"absorption_{model}")), z, False,
+            mark(model, cell_float(r.get(f"absorption_{model}")), z, False,
                  bool(r.get(f"absorption_contact_{model}")), "absorption")
     for r in vertical:
         path = _vertical_path(r, z0_over_L)
         if path is None:
             continue
         ax.plot(*path, **PATH)
-        x = _num(r.get("trajectory.n_over_n0"))
+        x = cell_float(r.get("trajectory.n_over_n0"))
         for model in ("fe", "rod", "biphasic"):
-            zv = _num(r.get(f"{model}_z_vanish_over_L"))
+            zv = cell_float(r.get(f"{model}_z_vanish_over_L"))
             if not math.isfinite(zv):
                 continue
             st = dict(STYLE[model])
@@ -118,7 +113,7 @@ def plot_phase_figure(boundary: dict | None, table: list[dict], vertical: list[d
             ax.plot([x], [zv], ls="none", mew=1.5, zorder=3,
                     label=None if label in labelled else label, **st)
             labelled.add(label)
-            if _num(r.get(f"{model}_contact_states")) > 0:
+            if cell_float(r.get(f"{model}_contact_states")) > 0:
                 ax.plot([x], [zv], label=None if "contact" in labelled else
                         "state in self-contact", **RING)
                 labelled.add("contact")

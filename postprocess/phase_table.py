@@ -30,6 +30,8 @@ import csv
 import io
 import math
 
+from .tables import cell_float
+
 __all__ = ["CONTACT_MARK", "contact_lines", "phase_table", "table_csv", "table_markdown"]
 
 MODELS = ("fe", "rod", "biphasic")
@@ -38,15 +40,6 @@ EVENTS = ("injection", "absorption")
 #: heights closer than this (z/L) are one row: sweep values are written to 12 digits
 HEIGHT_TOL = 1e-6
 CONTACT_MARK = "†"
-
-
-def _num(v) -> float:
-    if isinstance(v, bool):
-        return float(v)
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
 
 
 def _flag(v) -> bool:
@@ -72,7 +65,7 @@ def phase_table(rows: list[dict]) -> list[dict]:
     heights: list[float] = []
     groups: list[list[dict]] = []
     for r in rows:
-        z = _num(r.get("unwind_z_over_L"))
+        z = cell_float(r.get("unwind_z_over_L"))
         if not math.isfinite(z):
             continue
         for k, h in enumerate(heights):
@@ -86,13 +79,13 @@ def phase_table(rows: list[dict]) -> list[dict]:
     for z, group in sorted(zip(heights, groups, strict=True), key=lambda t: t[0]):
         def first(key, group=group):
             for r in group:
-                v = _num(r.get(key))
+                v = cell_float(r.get(key))
                 if math.isfinite(v):
                     return v
             return math.nan
 
         def model_rows(model, group=group):
-            return [r for r in group if math.isfinite(_num(r.get(f"{model}_rows")))]
+            return [r for r in group if math.isfinite(cell_float(r.get(f"{model}_rows")))]
 
         row: dict = {"z_over_L": z}
         for ev in EVENTS:
@@ -105,7 +98,7 @@ def phase_table(rows: list[dict]) -> list[dict]:
                 row[f"{ev}_contact_{m}"] = any(_flag(r.get(f"{m}_{ev}_contact"))
                                                for r in model_rows(m))
         for m in MODELS:
-            counts = [_num(r.get(f"{m}_contact_states")) for r in model_rows(m)]
+            counts = [cell_float(r.get(f"{m}_contact_states")) for r in model_rows(m)]
             counts = [c for c in counts if math.isfinite(c)]
             row[f"contact_states_{m}"] = int(max(counts)) if counts else math.nan
         for m in MODELS:
@@ -118,7 +111,7 @@ def phase_table(rows: list[dict]) -> list[dict]:
             row[f"plateau_biphasic_same_n_{m}"] = first(f"{m}_plateau_biphasic_same_n")
         row["eq6"] = first("eq6_plateau_torque")
         for m in FINITE:  # where a failed run of that model stopped, n/n0
-            ends = [_num(r.get(f"{m}_n_end_over_n0")) for r in model_rows(m)
+            ends = [cell_float(r.get(f"{m}_n_end_over_n0")) for r in model_rows(m)
                     if r.get("status") == "failed"]
             row[f"stopped_at_{m}"] = next((e for e in ends if math.isfinite(e)), math.nan)
         row["stopped"] = "; ".join(f"{r.get('variant', '?')}: {str(r.get('error', ''))[:160]}"
@@ -134,7 +127,7 @@ def _text(v, digits: int = 4) -> str:
         return "true" if v else "false"
     if isinstance(v, int):
         return str(v)
-    v = _num(v)
+    v = cell_float(v)
     return "" if math.isnan(v) else f"{v:.{digits}g}"
 
 
@@ -155,7 +148,7 @@ def contact_lines(table: list[dict]) -> list[str]:
     names = {"fe": "3D FE", "rod": "Kirchhoff rod", "biphasic": "biphasic model"}
     for r in table:
         for m in MODELS:
-            k = _num(r.get(f"contact_states_{m}"))
+            k = cell_float(r.get(f"contact_states_{m}"))
             if math.isfinite(k) and k > 0:
                 at = [ev for ev in EVENTS if r.get(f"{ev}_contact_{m}")]
                 where = f", including its {' and '.join(at)} state" if at else ""

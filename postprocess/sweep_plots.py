@@ -19,6 +19,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .tables import cell_float  # noqa: E402
+
 MODEL_STYLE = {
     "biphasic": dict(color="k", marker="x", ms=8, mew=1.8, label="biphasic model, trajectory"),
     "rod": dict(color="C0", marker="o", ms=7, mfc="none", mew=1.6, label="Kirchhoff rod"),
@@ -32,14 +34,6 @@ QUANTITIES = (
     ("n_absorption", "n at absorption, turns"),
     ("z_vanish_over_L", "z/L where the perversion vanishes"),
 )
-
-
-def _num(v) -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        return math.nan
-    return x
 
 
 def draw_boundaries(ax, boundary: dict | None, z0_over_L: float) -> None:
@@ -67,13 +61,13 @@ def plot_phase_diagram(boundary: dict | None, rows: list[dict], z0_over_L: float
     draw_boundaries(ax, boundary, z0_over_L)
     seen = set()
     for r in rows:
-        x = _num(r.get("trajectory.n_over_n0"))
-        zs, ze = _num(r.get("trajectory.z_start")), _num(r.get("trajectory.z_end"))
+        x = cell_float(r.get("trajectory.n_over_n0"))
+        zs, ze = cell_float(r.get("trajectory.z_start")), cell_float(r.get("trajectory.z_end"))
         if not math.isfinite(x):
             continue
         ax.plot([x, x], [zs, ze], color="0.75", lw=1, zorder=0)
         for model, style in MODEL_STYLE.items():
-            zv = _num(r.get(f"{model}_z_vanish_over_L"))
+            zv = cell_float(r.get(f"{model}_z_vanish_over_L"))
             if math.isfinite(zv):
                 st = dict(style)
                 if model in seen:
@@ -102,14 +96,14 @@ def plot_sweep_quantities(rows: list[dict], keys: list[str], out: Path,
     if not keys or not rows:
         return None
     xkey, others = keys[0], keys[1:]
-    x = np.array([_num(r.get(xkey)) for r in rows])
+    x = np.array([cell_float(r.get(xkey)) for r in rows])
     if not np.isfinite(x).any():
         return None
     panels = []
     for q, label in QUANTITIES:
         lines = []
         for model in MODEL_STYLE:
-            y = np.array([_num(r.get(f"{model}_{q}")) for r in rows])
+            y = np.array([cell_float(r.get(f"{model}_{q}")) for r in rows])
             if np.isfinite(y).any():
                 lines.append((model, y))
         if lines:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,15 @@ from solver.output import complete_lines
 #: columns that hold text even when every cell is empty (a run without snaps has an empty
 #: ``event`` column, which must not read as NaN: NaN is truthy, every state a snap)
 TEXT_COLUMNS = ("state", "event")
+
+
+def cell_float(value) -> float:
+    """One cell of a row (sweep.csv, a summary's value) as a float: NaN when it is empty,
+    None or not a number."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:
