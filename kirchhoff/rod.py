@@ -302,6 +302,26 @@ class KirchhoffRod:
         p[-1] = 0.5 * (p[-2] + p[-1])
         return p
 
+    def diagnose(self, x: np.ndarray) -> str:
+        """Why a state may be a dead end for the solvers (solver/model.py's optional
+        ``diagnose``): an edge at the frame's gauge singularity t = −e_z, where E is inf
+        just beyond (the module docstring), and self-contact (a negative
+        mesh.contact.contact_gap, which this rod does not resist). '' if neither."""
+        from mesh.contact import contact_gap
+
+        notes = []
+        edges = np.diff(x[self._pos], axis=0)
+        length = np.linalg.norm(edges, axis=1)
+        tz = edges[:, 2] / np.where(length > 0, length, 1.0)
+        worst = int(np.argmin(tz))
+        if tz[worst] < -0.999:
+            notes.append(f"edge {worst} of {tz.size} points straight down (t_z = "
+                         f"{tz[worst]:.6f}), at the rod frame's singularity t = −e_z")
+        gap = contact_gap(self.centerline(x), self.s, self.geometry.thickness)
+        if gap < 0:
+            notes.append(f"the rod passes through itself (contact gap {gap:.3g} mm)")
+        return "; ".join(notes)
+
     def twist_angles(self, x: np.ndarray) -> np.ndarray:
         """Edge twist angles θ (N,), rad."""
         return x[self._theta]

@@ -58,7 +58,9 @@ def minimize_energy(
     hundreds of steps on the stiff 3D rod, where one LM step costs one factorisation.
 
     Converged means the residual test of solver.newton.newton_solve; the caller checks the
-    stability of the minimum found (a descent can stop on a degenerate saddle).
+    stability of the minimum found (a descent can stop on a degenerate saddle). It stops
+    unconverged ('stalled') when every trial is rejected and the shift has grown until
+    the step no longer changes x in floating point.
     ``trace``, if a list, receives (τ, accepted, ρ, E, ‖g_f‖) per iteration.
     ``on_accept(x, E)`` is called with every accepted iterate (a long descent saves its
     progress there, see solver.snaps.DescentStore).
@@ -158,6 +160,20 @@ def minimize_energy(
         if not accepted:
             # the residual of the unchanged iterate is not a new measurement
             residuals.pop()
+            if p is not None and _below_resolution(p, x):
+                # the shift has grown until the step no longer moves x in floating point:
+                # every trial from here is x itself. Met where the energy is inf on every
+                # side of a boundary the descent ran into (the Kirchhoff rod's frame
+                # singularity in the snap of its z/L = 0.65 injection: τ rose ×4 per
+                # rejected step to 1e30 N/mm and the descent spent its whole budget of
+                # 20 000 iterations at one iterate)
+                return NewtonResult(x, False, iterations, "stalled", residuals, scale, e, g)
+
+
+def _below_resolution(p: np.ndarray, x: np.ndarray) -> bool:
+    """Is the step p too small to change any coordinate of x (mm) in floating point?"""
+    return float(np.max(np.abs(p), initial=0.0)) <= 4.0 * np.finfo(float).eps * max(
+        float(np.max(np.abs(x), initial=0.0)), 1.0)
 
 
 def _chord_steps(model, x, e, g, f, factor, controls: NewtonControls):

@@ -85,6 +85,10 @@ class ClampedModel(Protocol):
 #   chart_move(x, dq) -> x'           x moved by dq in the chart (inverse of the above)
 # The FE rod uses cylindrical coordinates about the helix axis (solver/chart.py).
 #
+# Optional too: diagnose(x) -> str, a sentence on why a state is a dead end for the
+# solvers ('' if nothing is known); the path follower adds it to the message of a snap
+# that found no stable state (solver/snaps.py, snap_failure).
+#
 # Optional too: retract(x, dx) -> x', the state the nonlinear solvers (solver/nonlinear.py)
 # move to for a step dx (zero at the clamps); to first order x + dx, which is what they
 # use without it. The FE rod turns each cross-section rigidly by its fitted rotation.

@@ -302,6 +302,8 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
     newton_iterations = 0
     locate = controls.locate_tolerance * (1 + 1e-9)  # a failure this short snaps
     predicting = controls
+    snap_failures: list[str] = []  # why each snap tried from this state found nothing
+    snap_at = math.nan  # the n of the last of them
     while True:
         remaining = seg_len - arc
         landing = h_try >= remaining or remaining - h_try < controls.min_step
@@ -352,7 +354,8 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         if stability and step_len <= locate:
             snapped = _snap(model, state, res, lin_new, failure, n_new, z_new, arc, arc_new,
                             stage, segments, controls, blocks, linear_solver, amplitude,
-                            store, snap_seed)
+                            store, snap_seed, snap_failures)
+            snap_at = n_new if snapped is None else snap_at
             if snapped is not None:
                 new, info = snapped
                 event = classify_event(info["perversions_before"], info["perversions_after"])
@@ -369,12 +372,15 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         if h_try < controls.min_step:
             reason = {"unstable": "unstable state", "jump": "jump off the branch"}.get(
                 failure, f"Newton {res.reason}")
+            snapped_note = (f"; the last snap tried (at n = {snap_at:.8g}) found no stable "
+                            f"state: {snap_failures[-1]}" if snap_failures else "")
             raise PathError(
                 f"path following stopped on stage {stage} going from n = {state.n:.8g}, "
                 f"z = {state.z:.8g} mm to n = {n_new:.8g}, z = {z_new:.8g} mm: {reason} "
                 f"after {res.iterations} iterations, and the step {h_try:.3g} would be "
                 f"below min_step = {controls.min_step:.3g}; the last converged state "
-                f"(step {state.step}) is n = {state.n:.8g}, z = {state.z:.8g} mm",
+                f"(step {state.step}) is n = {state.n:.8g}, z = {state.z:.8g} mm"
+                f"{snapped_note}",
                 n_new, z_new, stage, result)
 
 

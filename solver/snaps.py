@@ -98,8 +98,9 @@ def _no_jump(info: dict, controls: PathControls) -> bool:
 
 def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, arc_new,
           stage, segments, controls, blocks, linear_solver, amplitude, store=None,
-          snap_seed=None):
-    """Descend to a stable state at (n_new, z_new) past a critical point; None if none.
+          snap_seed=None, failures: list | None = None):
+    """Descend to a stable state at (n_new, z_new) past a critical point; None if none
+    (then ``failures``, if a list, receives one sentence on why: :func:`snap_failure`).
     The event's info has its wall time (s, the descent's; a resumed snap's counts from
     its resumption)."""
     t0 = time.perf_counter()
@@ -132,6 +133,7 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         outcome, seeded, seed_iterations = _from_seed(model, snap_seed, stage, n_new, z_new,
                                                       x_from, controls, blocks,
                                                       linear_solver, store)
+    descents: list = []
     outcome = outcome or snap_to_stable(
         model, x_from, mode, lin_from.min_eigenvalue, blocks,
         replace(controls.newton, extrapolate=controls.snap_extrapolate), amplitude,
@@ -141,8 +143,10 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         on_progress=None if store is None else store.note,
         on_stage=None if store is None else (
             lambda it: store.save_stage(state.step, n_new, z_new, it)),
-        resume_stage=in_stage)
+        resume_stage=in_stage, failures=descents)
     if outcome is None:
+        if failures is not None:
+            failures.append(snap_failure(model, descents, blocks))
         # the store keeps the descent's last iterate: a run stopped here (the descent's
         # budget spent) resumes it with a new budget
         return None
@@ -184,6 +188,24 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     new = _State(outcome.x, g_after, outcome.result.energy, outcome.linearisation, stage,
                  arc_new, n_new, z_new, controls.initial_step, state.step + 1)
     return new, info
+
+
+def snap_failure(model, descents: list, blocks) -> str:
+    """Why a snap found no stable state, from its last descents (NewtonResults), with
+    the model's own account of the last iterate (its optional ``diagnose(x)``)."""
+    if not descents:
+        return "no descent was started"
+    res = min(descents, key=lambda r: r.energy if np.isfinite(r.energy) else np.inf)
+    if res.converged:
+        text = (f"its descents ended on unstable equilibria (the lowest at E = "
+                f"{res.energy:.6g} N·mm)")
+    else:
+        r = float(np.linalg.norm(res.gradient[blocks.free])) if res.gradient is not None \
+            else float("nan")
+        text = (f"its descent stopped unconverged ({res.reason}, {res.iterations} "
+                f"iterations) at E = {res.energy:.6g} N·mm, residual {r:.3g} N")
+    note = model.diagnose(res.x) if hasattr(model, "diagnose") else ""
+    return f"{text}{': ' + note if note else ''}"
 
 
 def _from_seed(model, snap_seed, stage, n, z, x_from, controls, blocks, linear_solver,

@@ -395,6 +395,7 @@ def snap_to_stable(
     on_progress=None,
     on_stage=None,
     resume_stage: StageIterate | None = None,
+    failures: list | None = None,
 ) -> SnapOutcome | None:
     """Descend from the unstable or critical state ``x`` to a stable equilibrium.
 
@@ -428,7 +429,8 @@ def snap_to_stable(
     ``on_stage`` receives the softer stages' iterates as StageIterates (to save progress
     inside a chain), and ``resume_stage`` (one of them, the clamps of x set) makes the
     first round continue that chain instead of starting from 1.
-    Returns None when no stable equilibrium was found.
+    Returns None when no stable equilibrium was found; ``failures``, if a list, then
+    receives the last round's descents (NewtonResults: why each stopped, and where).
     """
     total = 0
     first_sign = 0
@@ -469,13 +471,17 @@ def snap_to_stable(
             starts = [(e0, 1, x_cur)]
         shift = 2.0 * max(-lam, 0.0) if math.isfinite(lam) else 0.0
         best = None
+        descents = []
         for _e, sign, y in starts:
             res = _descend(model, y, controls, linear_solver, blocks, shift, on_accept,
                            on_progress, on_stage, resume)
             total += res.iterations
+            descents.append(res)
             if res.converged and (best is None or res.energy < best[1].energy - noise):
                 best = (sign, res)
         if best is None:
+            if failures is not None:
+                failures.extend(descents)
             return None
         sign, res = best
         if first_sign == 0:
@@ -484,4 +490,6 @@ def snap_to_stable(
         if lin.stable:
             return SnapOutcome(res.x, res, lin, total, first_sign, rounds)
         x_cur, mode, lam = res.x, lin.mode, lin.min_eigenvalue
+    if failures is not None:
+        failures.append(res)
     return None

@@ -455,3 +455,37 @@ def test_the_bordered_matrix_is_bmats(n):
     assert np.array_equal(got.data, ref.data)
     # the corner is in the pattern (PARDISO needs the whole diagonal), holding 0
     assert got.indices[got.indptr[n + 1] - 1] == n and got.data[got.indptr[n + 1] - 1] == 0.0
+
+
+class HardWall:
+    """One free dof u on a spring to the clamped point w, behind a wall at u = 1 where the
+    energy becomes inf: E = ½k(u − w)² for u < 1. With w > 1 the minimum lies beyond the
+    wall, as the Kirchhoff rod's snap at z/L = 0.65 ran into its frame's singularity."""
+
+    n_dofs = 2
+    clamped = np.array([1])
+    k = 1.0
+
+    def energy(self, x):
+        u, w = x
+        return math.inf if u >= 1.0 else 0.5 * self.k * (u - w) ** 2
+
+    def gradient(self, x):
+        u, w = x
+        return np.array([self.k * (u - w), -self.k * (u - w)])
+
+    def hessian(self, x):
+        return sp.csr_matrix(np.array([[self.k, -self.k], [-self.k, self.k]]))
+
+
+def test_a_descent_into_a_wall_stops_as_stalled_not_at_its_budget():
+    """The descent creeps up to the wall (each step that would cross it is rejected and
+    the shift raised) until its step no longer changes u in floating point; there it
+    stops ('stalled'). Before, every later iteration was rejected at the same iterate
+    until the budget was spent: 20 000 iterations at the rod's snap."""
+    model = HardWall()
+    res = minimize_energy(model, np.array([0.0, 2.0]),
+                          NewtonControls(descent_iterations=5000), "superlu")
+    assert res.reason == "stalled" and not res.converged
+    assert res.iterations < 1000  # creeping 1 − u down to round-off takes a few hundred
+    assert 1.0 - 1e-12 < res.x[0] < 1.0 and math.isfinite(res.energy)

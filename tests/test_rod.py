@@ -565,3 +565,44 @@ def test_clamped_rod_unwinds_through_one_injection_and_one_absorption(tmp_path):
                 if ev and k != "continuous")
     assert balance["stretches"] == snaps + 1 and balance["relative"] <= 1e-3
     assert s["energy_balance_unwinding"]["relative"] <= balance["relative"]
+
+
+def test_diagnose_names_the_frame_singularity_and_self_contact():
+    """KirchhoffRod.diagnose (solver/model.py's optional hook): nothing on the natural
+    helix; an edge turned straight down, at the frame's gauge singularity t = −e_z; a
+    helix squashed flat, whose coils pass through each other."""
+    rod = _short_helix()
+    x = rod.natural_state()
+    assert rod.diagnose(x) == ""
+    down = x.copy()
+    p = down[rod._pos]
+    p[5] = p[4] - np.array([0.0, 0.0, np.linalg.norm(p[5] - p[4])])
+    down[rod._pos] = p
+    assert "edge 4 of" in rod.diagnose(down) and "t_z = -1.000000" in rod.diagnose(down)
+    flat = x.copy()
+    p = flat[rod._pos]
+    p[:, 2] *= 0.01
+    flat[rod._pos] = p
+    assert "passes through itself" in rod.diagnose(flat)
+
+
+def test_a_snap_into_the_frame_singularity_stops_with_its_reason(tmp_path):
+    """The ci rod (3 coils, 12 elements per coil) unwound at z/L = 0.45: its injection
+    snap's descent turns an edge near the turned clamp straight down, where the energy
+    is inf just beyond (the frame's singularity), and stalls there. The follower stops
+    with a message that says so, not only that the step fell below min_step (measured:
+    at n = 1.5919, edge 77 of 217 at t_z = −0.999999, after 175 descent iterations;
+    before the descent's stall test it spent 20 000 there)."""
+    from kirchhoff.rod import write_rod_results
+    from solver.path import PathError
+
+    case = case_from_dict({
+        "geometry": {"coils": 3.0},
+        "rod": {"elements_per_coil": 72},
+        "protocol": {"z_over_L": 0.45, "max_step": 0.04},
+        "output": {"vtu_every": 1000},
+    })
+    with pytest.raises(PathError, match="found no stable state") as stop:
+        write_rod_results(case, tmp_path)
+    assert "stalled" in str(stop.value) and "points straight down" in str(stop.value)
+    assert (tmp_path / "rod.csv").exists()  # the states reached are kept
