@@ -182,7 +182,8 @@ def _run_tasks(client, tasks: list[dict], say: Say, results: dict[str, dict]) ->
             if res["ok"]:
                 say(f"sweep: [{k}/{len(tasks)}] {name}: done ({took:.1f} s)")
             else:
-                say(f"sweep: [{k}/{len(tasks)}] {name}: FAILED: {res['error']}")
+                say(f"sweep: [{k}/{len(tasks)}] {name}: FAILED after {took:.1f} s: "
+                    f"{res['error']}")
     except KeyboardInterrupt:
         client.cancel(list(futures))
         raise

@@ -118,28 +118,37 @@ def _run_stages(task, case_dir, fresh, done, seconds, extra, say, marker) -> Non
     cdir, case = open_case(case_dir)
     for stage in task["stages"]:
         t0 = time.monotonic()
-        if stage == "mesh":
-            _, mesh_summary = st.mesh_stage(cdir, case, overwrite=True, say=say)
-            extra.update(_scalar_summary(mesh_summary))
-        elif stage == "solve":
-            # Continue a solve that stopped part way (its checkpoint is there), else
-            # start afresh, replacing whatever partial files a run left without one.
-            resume = not fresh and (case_dir / "results" / "checkpoint.npz").exists()
-            code = st.solve_stage(cdir, case, resume=resume, overwrite=not resume, say=say)
-            if code != 0:
-                raise RuntimeError(f"solve stopped with exit code {code} "
-                                   "(converged steps kept; see sweep.log)")
-        elif stage == "kirchhoff":
-            st.kirchhoff_stage(cdir, case, overwrite=True, say=say)
-        elif stage == "post":
-            st.post_stage(cdir, case, say=say)
-        else:
-            raise ValueError(f"unknown stage {stage!r}")
-        seconds[stage] = round(time.monotonic() - t0, 3)
+        try:
+            _run_stage(stage, cdir, case, case_dir, fresh, extra, say, st)
+        finally:
+            # a stage that failed has its time too: the sweep reports per variant what it
+            # cost, and the failed ones were the longest (the rod's z/L ≤ 0.65 injections)
+            seconds[stage] = round(time.monotonic() - t0, 3)
         if stage not in done:
             done.append(stage)
         fresh = False  # the stages after the first continue what it wrote
         _write_marker(case_dir, marker(extra))
+
+
+def _run_stage(stage, cdir, case, case_dir, fresh, extra, say, st) -> None:
+    """One stage of a variant (helixfem.stages), as _run_stages asks for it."""
+    if stage == "mesh":
+        _, mesh_summary = st.mesh_stage(cdir, case, overwrite=True, say=say)
+        extra.update(_scalar_summary(mesh_summary))
+    elif stage == "solve":
+        # Continue a solve that stopped part way (its checkpoint is there), else
+        # start afresh, replacing whatever partial files a run left without one.
+        resume = not fresh and (case_dir / "results" / "checkpoint.npz").exists()
+        code = st.solve_stage(cdir, case, resume=resume, overwrite=not resume, say=say)
+        if code != 0:
+            raise RuntimeError(f"solve stopped with exit code {code} "
+                               "(converged steps kept; see sweep.log)")
+    elif stage == "kirchhoff":
+        st.kirchhoff_stage(cdir, case, overwrite=True, say=say)
+    elif stage == "post":
+        st.post_stage(cdir, case, say=say)
+    else:
+        raise ValueError(f"unknown stage {stage!r}")
 
 
 def run_variant(task: dict) -> dict:

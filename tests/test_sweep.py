@@ -309,6 +309,8 @@ def test_an_existing_scheduler_and_a_failing_variant(ci_sweep):
     assert any("n_over_n0=0.5: FAILED" in s and "results" in s for s in said)
     rows = {r["variant"]: r for r in read_rows(sweep.output / "sweep.csv")}
     assert rows["n_over_n0=0.5"]["status"] == "failed" and rows["n_over_n0=0.5"]["error"]
+    # the failed stage's time is the variant's cost too (it was 0 before)
+    assert float(rows["n_over_n0=0.5"]["seconds"]) > 0
     assert [rows[v.name]["status"] for v in sweep.variants[:3]] == ["skipped"] * 3
 
 
