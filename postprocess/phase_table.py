@@ -114,10 +114,21 @@ def phase_table(rows: list[dict]) -> list[dict]:
             ends = [cell_float(r.get(f"{m}_n_end_over_n0")) for r in model_rows(m)
                     if r.get("status") == "failed"]
             row[f"stopped_at_{m}"] = next((e for e in ends if math.isfinite(e)), math.nan)
-        row["stopped"] = "; ".join(f"{r.get('variant', '?')}: {str(r.get('error', ''))[:160]}"
+        row["stopped"] = "; ".join(f"{r.get('variant', '?')}: {stop_reason(r.get('error'))}"
                                    for r in group if r.get("status") == "failed")
         out.append(row)
     return out
+
+
+def stop_reason(error) -> str:
+    """The part of a failed variant's error that says why it stopped: the reason a snap
+    found no stable state when the follower gives one (solver.snaps.snap_failure, at the
+    end of its long message), else the message's first 160 characters."""
+    text = str(error or "")
+    marker = "the last snap tried"
+    if marker in text:
+        return text[text.index(marker):]
+    return text[:160]
 
 
 def _text(v, digits: int = 4) -> str:

@@ -164,6 +164,25 @@ def test_the_table_merges_sweeps_by_height_and_marks_contact():
     assert len(warnings) == 1 and "z/L = 0.82" in warnings[0] and "injection" in warnings[0]
 
 
+def test_a_stop_is_listed_by_its_reason():
+    """A follower that stopped after a snap found nothing has a long message whose reason
+    comes last (solver.snaps.snap_failure): the table lists that part, not the start."""
+    from postprocess.phase_table import stop_reason
+
+    message = ("PathError: path following stopped on stage 1 going from n = 4.928711, z = "
+               "154.07296 mm to n = 4.9285346, z = 154.07296 mm: unstable state after 1 "
+               "iterations, and the step 9.29e-06 would be below min_step = 1e-05; the last "
+               "converged state (step 111) is n = 4.928711, z = 154.07296 mm; the last snap "
+               "tried (at n = 4.9285346) found no stable state: its descent stopped "
+               "unconverged (stalled, 241 iterations) at E = 4.39548 N·mm, residual 0.0575 N"
+               ": edge 601 of 685 points straight down (t_z = -0.999999), at the rod "
+               "frame's singularity t = −e_z")
+    reason = stop_reason(message)
+    assert reason.startswith("the last snap tried (at n = 4.9285346)")
+    assert reason.endswith("singularity t = −e_z")
+    assert stop_reason("PathError: stopped") == "PathError: stopped"
+
+
 def test_phase_diagram_of_a_sweep_not_run_is_exit_2(tmp_path):
     shutil.copy(CASES / "ci" / "case.toml", write(tmp_path / "ci" / "case.toml", ""))
     f = write(tmp_path / "sweeps" / "h.toml", 'base = "../ci"\noutput = "out"\n'
