@@ -112,14 +112,13 @@ def _scalar_summary(d: dict) -> dict:
 
 def _run_stages(task, case_dir, fresh, done, seconds, extra, say, marker) -> None:
     """Run the task's stages in order; after each, record it in ``done`` and the marker."""
-    from helixfem import stages as st
     from helixfem.casedir import open_case
 
     cdir, case = open_case(case_dir)
     for stage in task["stages"]:
         t0 = time.monotonic()
         try:
-            _run_stage(stage, cdir, case, case_dir, fresh, extra, say, st)
+            _run_stage(stage, cdir, case, case_dir, fresh, extra, say)
         finally:
             # a stage that failed has its time too: the sweep reports per variant what it
             # cost, and the failed ones were the longest (the rod's z/L ≤ 0.65 injections)
@@ -130,8 +129,10 @@ def _run_stages(task, case_dir, fresh, done, seconds, extra, say, marker) -> Non
         _write_marker(case_dir, marker(extra))
 
 
-def _run_stage(stage, cdir, case, case_dir, fresh, extra, say, st) -> None:
+def _run_stage(stage, cdir, case, case_dir, fresh, extra, say) -> None:
     """One stage of a variant (helixfem.stages), as _run_stages asks for it."""
+    from helixfem import stages as st
+
     if stage == "mesh":
         _, mesh_summary = st.mesh_stage(cdir, case, overwrite=True, say=say)
         extra.update(_scalar_summary(mesh_summary))

@@ -310,9 +310,8 @@ class KirchhoffRod:
         from mesh.contact import contact_gap
 
         notes = []
-        edges = np.diff(x[self._pos], axis=0)
-        length = np.linalg.norm(edges, axis=1)
-        tz = edges[:, 2] / np.where(length > 0, length, 1.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tz = _unit(tuple(np.diff(self.nodes(x), axis=0).T))[0][2]
         worst = int(np.argmin(tz))
         if tz[worst] < -0.999:
             notes.append(f"edge {worst} of {tz.size} points straight down (t_z = "

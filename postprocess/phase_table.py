@@ -124,10 +124,11 @@ def stop_reason(error) -> str:
     """The part of a failed variant's error that says why it stopped: the reason a snap
     found no stable state when the follower gives one (solver.snaps.snap_failure, at the
     end of its long message), else the message's first 160 characters."""
+    from solver.snaps import SNAP_FAILED
+
     text = str(error or "")
-    marker = "the last snap tried"
-    if marker in text:
-        return text[text.index(marker):]
+    if SNAP_FAILED in text:
+        return text[text.index(SNAP_FAILED):]
     return text[:160]
 
 

@@ -303,7 +303,6 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
     locate = controls.locate_tolerance * (1 + 1e-9)  # a failure this short snaps
     predicting = controls
     snap_failures: list[str] = []  # why each snap tried from this state found nothing
-    snap_at = math.nan  # the n of the last of them
     while True:
         remaining = seg_len - arc
         landing = h_try >= remaining or remaining - h_try < controls.min_step
@@ -355,7 +354,6 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
             snapped = _snap(model, state, res, lin_new, failure, n_new, z_new, arc, arc_new,
                             stage, segments, controls, blocks, linear_solver, amplitude,
                             store, snap_seed, snap_failures)
-            snap_at = n_new if snapped is None else snap_at
             if snapped is not None:
                 new, info = snapped
                 event = classify_event(info["perversions_before"], info["perversions_after"])
@@ -372,8 +370,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         if h_try < controls.min_step:
             reason = {"unstable": "unstable state", "jump": "jump off the branch"}.get(
                 failure, f"Newton {res.reason}")
-            snapped_note = (f"; the last snap tried (at n = {snap_at:.8g}) found no stable "
-                            f"state: {snap_failures[-1]}" if snap_failures else "")
+            snapped_note = f"; {snap_failures[-1]}" if snap_failures else ""
             raise PathError(
                 f"path following stopped on stage {stage} going from n = {state.n:.8g}, "
                 f"z = {state.z:.8g} mm to n = {n_new:.8g}, z = {z_new:.8g} mm: {reason} "

@@ -146,7 +146,8 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
         resume_stage=in_stage, failures=descents)
     if outcome is None:
         if failures is not None:
-            failures.append(snap_failure(model, descents, blocks))
+            failures.append(f"{SNAP_FAILED} (at n = {n_new:.8g}) found no stable state: "
+                            f"{snap_failure(model, descents, blocks)}")
         # the store keeps the descent's last iterate: a run stopped here (the descent's
         # budget spent) resumes it with a new budget
         return None
@@ -188,6 +189,11 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     new = _State(outcome.x, g_after, outcome.result.energy, outcome.linearisation, stage,
                  arc_new, n_new, z_new, controls.initial_step, state.step + 1)
     return new, info
+
+
+#: how a follower's message that stopped after a failed snap names it (what follows is
+#: :func:`snap_failure`'s reason; postprocess.phase_table lists stopped runs by it)
+SNAP_FAILED = "the last snap tried"
 
 
 def snap_failure(model, descents: list, blocks) -> str:
