@@ -311,8 +311,9 @@ class SolverSpec:
         check=lambda x: x in ("linear", "quadratic"), allowed="'linear' or 'quadratic'",
         physics=_NEWTON_PATH)
     section_rotations: bool = _key(
-        True, "the FE solvers move each cross-section by its exact rigid rotation "
-        "(solver.chart.section_rotation_move) instead of by the linearised step",
+        True, "the FE solvers move each cross-section by its exact rigid rotation and "
+        "turn the centre line's chords as a rod's (solver.chart.rod_rotation_move) "
+        "instead of by the linearised step",
         physics=_NEWTON_PATH)
     soft_mode_split: bool = _key(
         True, "from a state with one soft mode, correct a step first with that mode's "

@@ -187,12 +187,13 @@ class FERod:
 
     def retract(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
         """x moved by the increment dx (the solvers' update, solver/model.py): each
-        cross-section's rigid rotation is taken exactly (solver.chart.
-        section_rotation_move); the clamped dofs get x + dx exactly (the solvers pass
-        dx = 0 there, so the clamps stay where they are to the last bit)."""
+        cross-section's rigid rotation and each chord of the centre line between two
+        sections turned as a rod's (solver.chart.rod_rotation_move); the clamped dofs get
+        x + dx exactly (the solvers pass dx = 0 there, so the clamps stay where they are
+        to the last bit)."""
         st = self.stations
-        p = chart.section_rotation_move(self.positions(x), np.asarray(dx).reshape(-1, 3),
-                                        st.nodes, st.weights)
+        p = chart.rod_rotation_move(self.positions(x), np.asarray(dx).reshape(-1, 3),
+                                    st.nodes, st.weights)
         y = (p - self.reference).ravel()
         y[self.clamped] = np.asarray(x)[self.clamped] + np.asarray(dx)[self.clamped]
         return y

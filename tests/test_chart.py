@@ -9,6 +9,7 @@ from solver.chart import (
     cylindrical_difference,
     cylindrical_increment,
     cylindrical_move,
+    rod_rotation_move,
     section_rotation_move,
 )
 
@@ -138,3 +139,41 @@ def test_section_rotation_move_keeps_nodes_outside_sections_and_zero_steps():
     assert np.array_equal(moved[-4:], extra + dq[-4:])
     # c + R(0)(p − c): p to round-off (the FE rod's clamps are copied exactly, retract)
     assert np.abs(section_rotation_move(q, np.zeros_like(q), nodes, w) - q).max() < 1e-13
+
+
+# ------------------------------------------------------------ the rod's centre line
+
+
+@pytest.mark.parametrize("angle", [0.4, 2.5])
+def test_a_rigid_rotation_about_the_ends_axis_is_taken_exactly_as_a_rod(angle):
+    """The linearised rotation about the line through the two end centroids (which keeps
+    both ends' centroids where they are, as a clamped rod's steps do) moves the whole rod
+    rigidly with rod_rotation_move, at any angle: every chord turns by the sections'
+    rotation and the mismatch at the far end is zero. section_rotation_move keeps the
+    sections' shapes but moves the centroids by c + dc, which lengthens each chord by
+    ~θ²/2. 1e-12 mm: round-off on coordinates of ~10 mm."""
+    p, nodes, w = _sections(m=8, k=7)
+    c = np.einsum("mk,mki->mi", w, p[nodes])
+    axis = (c[-1] - c[0]) / np.linalg.norm(c[-1] - c[0])
+    omega = angle * axis
+    dp = np.cross(omega, p - c[0])
+    expected = c[0] + (p - c[0]) @ _rodrigues(omega).T
+    assert np.abs(rod_rotation_move(p, dp, nodes, w) - expected).max() < 1e-12
+    assert np.abs(section_rotation_move(p, dp, nodes, w) - expected).max() > 0.01
+
+
+def test_rod_rotation_move_is_x_plus_dx_to_first_order_and_keeps_fixed_ends():
+    """Newton's steps stay Newton steps (|move(p, ε dp) − (p + ε dp)| = O(ε²)), and a step
+    that leaves the first and last sections where they are (a clamped rod's) leaves them
+    there to round-off, whatever it does in between."""
+    p, nodes, w = _sections(m=7, k=5)
+    dp = RNG.normal(size=p.shape)
+    err = [np.abs(rod_rotation_move(p, eps * dp, nodes, w) - (p + eps * dp)).max()
+           for eps in (1e-2, 1e-3)]
+    assert 50 < err[0] / err[1] < 200  # second order: ×100 per decade
+    dp[nodes[0]] = 0.0
+    dp[nodes[-1]] = 0.0
+    moved = rod_rotation_move(p, dp, nodes, w)
+    ends = np.concatenate([nodes[0], nodes[-1]])
+    assert np.abs(moved[ends] - p[ends]).max() < 1e-12
+    assert np.abs(moved[nodes[3]] - (p + dp)[nodes[3]]).max() > 0.1  # the step moved it
