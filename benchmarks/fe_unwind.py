@@ -5,7 +5,7 @@ follower: wall time, steps, Newton iterations, and where the time goes.
                                    [--save FILE] [--steps] [--max-steps K] [--stop-n N]
                                    [--linear-solver auto|superlu|pardiso] [--threads K]
                                    [--no-soft-split] [--fast-iterations K] [--fast-only]
-                                   [--soft-ratio R]
+                                   [--soft-ratio R] [--first-step H]
 
 CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
 the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
@@ -21,7 +21,8 @@ control's growth threshold (measured on the ci rod's (−) branch, 47 steps from
 at n = −1.08: 6 → 355 iterations, 2 cuts; 10 → 343 iterations, 13 cuts: longer steps
 fail more often, the steps are held by Newton's reach, not the threshold); --fast-only
 turns PathControls.step_cost off (the step control before 2026-12-14: a slow step keeps
-its length); --soft-ratio sets PathControls.soft_ratio. Ctrl-C
+its length); --soft-ratio sets PathControls.soft_ratio; --first-step sets the first step from
+--frame (normalised; default 1e-3). Ctrl-C
 prints the figures so far. Nothing is written; asserts nothing (the physics checks are in tests/).
 
 Buckets (wall seconds, inclusive of what they call): energy / gradient / tangent
@@ -36,6 +37,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import solver.linear as linear
@@ -126,6 +128,8 @@ def main() -> None:
     ap.add_argument("--soft-ratio", type=float,
                     help="override PathControls.soft_ratio (a state is soft when "
                     "λ1 < soft_ratio·λ2)")
+    ap.add_argument("--first-step", type=float, default=1e-3,
+                    help="the first step from --frame (normalised; default 1e-3)")
     args = ap.parse_args()
 
     from helixfem.solve_stage import load_or_build_mesh
@@ -142,7 +146,8 @@ def main() -> None:
                   threads=threads, softest_bulk_ratio=case.solver.snap_softest_bulk_ratio)
     start = record_from_arrays(read_checkpoint(args.start)) if args.start else None
     if args.frame:
-        start = _record_from_frame(case, *args.frame.rsplit(":", 1))
+        start = replace(_record_from_frame(case, *args.frame.rsplit(":", 1)),
+                        next_step=args.first_step)
     records = []
     solver = linear.DirectSolver(args.linear_solver or case.solver.linear_solver)
     _instrument(model, solver)

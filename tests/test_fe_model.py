@@ -307,8 +307,9 @@ def test_section_rotation_update_changes_the_iterates_not_the_equilibrium(helix)
     """FERod.retract (the solvers' update with exact section rotations) keeps the clamps
     where the step puts them, and Newton reaches the same equilibrium with it as with
     x + dx (1/64 turn from the linearised predictor; measured: 5 and 4 iterations,
-    states equal to 3.9e-10 mm; 1e-8 mm allows for the tolerance's residual 1e-8·|g_c|
-    over a stiffness ≥ ~1e-2 N/mm, 20 times the difference measured). The retracted
+    states equal to 1.2e-12 mm, 3.9e-10 mm before the centre line's chords were turned
+    too; 1e-8 mm allows for the tolerance's residual 1e-8·|g_c| over a stiffness
+    ≥ ~1e-2 N/mm, 20 times the larger difference measured). The retracted
     run ends next to the tolerance, at 7e-9 to 9e-9 of the reactions as the BLAS kernel
     rounds; were it above, newton_solve would take it for round-off (its round-off
     level is 8.8e-8 of the reactions here), so either way it converges."""
@@ -318,7 +319,7 @@ def test_section_rotation_update_changes_the_iterates_not_the_equilibrium(helix)
     y = _turn_predictor(helix, 1 / 64)
     moved = helix.retract(x, y - x)
     assert np.array_equal(moved[helix.clamped], y[helix.clamped])
-    # the second-order part: 1.8e-3 mm for a step of 0.245 mm (rotations ~0.1 rad)
+    # the second-order part: 8.6e-3 mm for a step of 0.245 mm (rotations ~0.1 rad)
     assert 1e-3 * np.abs(y - x).max() < np.abs(moved - y).max() < 0.1 * np.abs(y - x).max()
     runs = [newton_solve(helix, y, NewtonControls(retract=r, max_iterations=12))
             for r in (False, True)]
