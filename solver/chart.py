@@ -129,9 +129,9 @@ def rod_rotation_move(p: np.ndarray, dp: np.ndarray, nodes: np.ndarray,
     stretching stiffness turns that into the next iterate's residual: on the plateau of
     the paper's rod a Newton step along the soft modes left a residual 10–100× above its
     start, which the next step removed (iterations alternate between the two). Measured
-    on the built-in default case's plateau (14 steps from its state 169, the same step
-    control): 106 Newton iterations to n = 2.939 against 163 to 3.025 with the centroids
-    moved by c + dc (211 against 390 iterations per unit of n).
+    on the built-in default case's plateau (benchmarks/fe_unwind.py RUN --frame RUN:169
+    --max-steps 14 --first-step 0.003): 106 Newton iterations to n = 2.939 against 163
+    to 3.025 with the centroids moved by c + dc (211 against 390 iterations per turn).
     A rigid rotation about the line through the two end centroids is taken exactly.
     Nodes not listed keep p + dp.
     """
