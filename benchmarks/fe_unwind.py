@@ -5,7 +5,7 @@ follower: wall time, steps, Newton iterations, and where the time goes.
                                    [--save FILE] [--steps] [--max-steps K] [--stop-n N]
                                    [--linear-solver auto|superlu|pardiso] [--threads K]
                                    [--no-soft-split] [--fast-iterations K] [--fast-only]
-                                   [--soft-ratio R] [--first-step H]
+                                   [--soft-ratio R] [--first-step H] [--split-first-ratio R]
 
 CASE_DIR (default cases/ci) is a case directory; its mesh/ is used if it matches, else
 the mesh is built in memory. --start resumes from a results/checkpoint.npz (e.g. to time
@@ -128,6 +128,10 @@ def main() -> None:
     ap.add_argument("--soft-ratio", type=float,
                     help="override PathControls.soft_ratio (a state is soft when "
                     "λ1 < soft_ratio·λ2)")
+    ap.add_argument("--split-first-ratio", type=float,
+                    help="override PathControls.split_first_ratio (from a soft state "
+                    "with λ1 < R·λ2 the split corrector first, else Newton first; "
+                    "R = soft_ratio: the split first on every soft state)")
     ap.add_argument("--first-step", type=float, default=1e-3,
                     help="the first step from --frame (normalised; default 1e-3)")
     args = ap.parse_args()
@@ -173,6 +177,8 @@ def main() -> None:
             overrides["soft_ratio"] = args.soft_ratio
         if args.fast_iterations is not None:
             overrides["fast_iterations"] = args.fast_iterations
+        if args.split_first_ratio is not None:
+            overrides["split_first_ratio"] = args.split_first_ratio
         controls = controls_from_case(case, **overrides)
         follow_path(model, waypoints_from_case(case), controls,
                     on_step=on_step, start=start, linear_solver=solver,

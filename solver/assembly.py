@@ -34,6 +34,7 @@ import scipy.sparse as sp
 from numba import njit
 
 from solver import material as mat
+from solver.sparse_pattern import csr_on_pattern
 
 __all__ = ["ElementResult", "HexAssembly", "contract_tangent",
            "deformation_gradient", "dof_pattern", "evaluate_numpy", "greedy_colours",
@@ -255,10 +256,7 @@ class HexAssembly:
         """The CSR matrix with values ``data`` (nnz,) on the fixed pattern, flagged
         canonical (sorted, no duplicates: true by construction), which spares its users
         scipy's O(nnz) check."""
-        m = sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_dofs,) * 2)
-        m.has_sorted_indices = True
-        m.has_canonical_format = True
-        return m
+        return csr_on_pattern(data, self.indptr, self.indices, (self.n_dofs,) * 2)
 
     def chunks(self):
         """Slices of at most ``chunk`` elements covering all elements."""

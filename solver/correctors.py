@@ -33,7 +33,8 @@ def _soft_mode(lin: Linearisation) -> tuple[np.ndarray, float] | None:
 
 def _correct(model, y, controls: PathControls, linear_solver, blocks,
              soft: bool = True, soft_mode: tuple[np.ndarray, float] | None = None,
-             max_move: float = 1.0, fallback: bool = True) -> NewtonResult:
+             max_move: float = 1.0, fallback: bool = True,
+             newton_first: bool = False) -> NewtonResult:
     """The equilibrium nearest the predictor y: Newton; from a state with a ``soft``
     mode (_soft) the Levenberg–Marquardt descent of the energy first, with
     ``controls.descent_corrector`` iterations, and Newton from the same y only if it
@@ -78,17 +79,24 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     6 265 → 6 083 (fig3 coarse). The iterations reported are those of all solvers
     tried."""
     spent = 0
+    if soft and newton_first:
+        first = newton_solve(model, y, controls.newton, linear_solver, blocks)
+        if first.converged:
+            return first
+        spent = first.iterations
     if soft and soft_mode is not None:
         split = soft_mode_solve(model, y, soft_mode[0], soft_mode[1], max_move,
                                 controls.newton, linear_solver, blocks)
         if split.converged or not fallback:
-            return split
-        spent = split.iterations
+            return replace(split, iterations=split.iterations + spent)
+        spent += split.iterations
     if soft and controls.descent_corrector > 0:
         budget = replace(controls.newton, descent_iterations=controls.descent_corrector)
         alt = minimize_energy(model, y, budget, linear_solver, blocks)
         if alt.converged or alt.reason in ("inadmissible", "nan"):
             return replace(alt, iterations=alt.iterations + spent)
         spent += alt.iterations
+    if soft and newton_first:
+        return replace(first, iterations=spent)
     res = newton_solve(model, y, controls.newton, linear_solver, blocks)
     return replace(res, iterations=res.iterations + spent)

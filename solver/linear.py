@@ -16,6 +16,8 @@ import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from solver.sparse_pattern import as_csr, same_pattern
+
 METHODS = ("auto", "superlu", "pardiso")
 
 #: 'auto' factorises a matrix whose nonzeros lie within this many diagonals of the main
@@ -27,11 +29,14 @@ BANDED_LIMIT = 32
 
 @dataclass
 class Factor:
-    """A factorised square sparse matrix. ``solve(b)`` accepts (n,) or (n, k) arrays."""
+    """A factorised square sparse matrix. ``solve(b)`` accepts (n,) or (n, k) arrays.
+    ``negative_pivots``: the number of negative eigenvalues of a symmetric matrix (its
+    inertia, from the LDLᵀ pivots), where the factorisation knows it; else None."""
 
     method: str
     solve: Callable[[np.ndarray], np.ndarray]
     shape: tuple[int, int]
+    negative_pivots: int | None = None
 
 
 def pardiso_available() -> bool:
@@ -252,8 +257,8 @@ class DirectSolver:
         return replace(factor, solve=self.profile.wrap("back-substitute", factor.solve))
 
     def _factorize(self, matrix: sp.spmatrix) -> Factor:
-        a = sp.csr_matrix(matrix)
-        if self.method == "auto" and self._band is not None and _same_pattern(
+        a = as_csr(matrix)
+        if self.method == "auto" and self._band is not None and same_pattern(
                 a, *self._band[:2]):
             # a pattern equal to a canonical one is canonical
             return _banded_lu(a.data, self._band[2])
@@ -266,7 +271,9 @@ class DirectSolver:
                 layout = _BandLayout.of(a, kl, ku)
                 self._band = (a.indptr.copy(), a.indices.copy(), layout)
                 return _banded_lu(a.data, layout)
-            self._wide = [*self._wide[-1:], (a.indptr.copy(), a.indices.copy())]
+            # the arrays themselves, so that the tangents of the same pattern match
+            # by identity (same_pattern); a pattern is never changed in place
+            self._wide = [*self._wide[-1:], (a.indptr, a.indices)]
         if self._pardiso is not None:
             factor = self._pardiso.factorize(a)
             if factor is not None:
@@ -276,7 +283,7 @@ class DirectSolver:
 
     def _known_wide(self, a: sp.csr_matrix) -> bool:
         """Is ``a``'s pattern one of the last two found too wide for the banded LU?"""
-        return any(_same_pattern(a, p, i) for p, i in self._wide)
+        return any(same_pattern(a, p, i) for p, i in self._wide)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -285,11 +292,6 @@ class DirectSolver:
         if self._pardiso is None:
             return {}
         return {**self._pardiso.counts, "fallbacks": self.fallbacks}
-
-
-def _same_pattern(a: sp.csr_matrix, indptr: np.ndarray, indices: np.ndarray) -> bool:
-    return (indptr.shape == a.indptr.shape and indices.shape == a.indices.shape
-            and np.array_equal(indptr, a.indptr) and np.array_equal(indices, a.indices))
 
 
 def as_direct_solver(method: str | DirectSolver) -> DirectSolver:
@@ -357,6 +359,7 @@ class _PardisoPattern:
     def __init__(self, pypardiso, a: sp.csr_matrix, slots: int, counts: dict):
         self.shape = a.shape
         self.indptr, self.indices = a.indptr.copy(), a.indices.copy()
+        self._given = (a.indptr, a.indices)  # matched by identity (same_pattern)
         rows = _row_of_entries(a)
         self.upper = np.flatnonzero(a.indices >= rows)
         upper = sp.csr_matrix((a.data[self.upper], a.indices[self.upper],
@@ -390,8 +393,8 @@ class _PardisoPattern:
 
     def matches(self, a: sp.csr_matrix) -> bool:
         return (a.shape == self.shape and a.nnz == self.indices.size
-                and np.array_equal(a.indptr, self.indptr)
-                and np.array_equal(a.indices, self.indices))
+                and (same_pattern(a, *self._given) or same_pattern(a, self.indptr,
+                                                                  self.indices)))
 
     def _run(self, phase: int, mnum: int, data: np.ndarray, b: np.ndarray | None = None):
         n = self.shape[0]
@@ -445,7 +448,9 @@ class _PardisoPattern:
             x = self._run(33, held["slot"] + 1, data, rhs.reshape(rhs.shape[0], -1))
             return x.reshape(rhs.shape)
 
-        return Factor("pardiso-ldlt", solve, self.shape)
+        # iparm[22]: the negative eigenvalues of the factorised matrix (PARDISO's
+        # inertia for the symmetric indefinite types); a perturbed factor is refused above
+        return Factor("pardiso-ldlt", solve, self.shape, int(self.iparm[22]))
 
     def release(self) -> None:
         """Free PARDISO's memory for this pattern (phase −1); idempotent."""

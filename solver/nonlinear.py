@@ -25,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from solver.linear import Factor, factorize
+from solver.sparse_pattern import as_csr, csr_on_pattern, same_pattern
 
 __all__ = [
     "FreeBlocks",
@@ -136,26 +137,23 @@ class FreeBlocks:
             maps.append((sub.data.astype(np.int64) - 1, sub.indices.copy(), sub.indptr.copy(),
                          (self.free.size, cols.size)))
         self._pattern = (h.indptr.copy(), h.indices.copy())
+        self._given = (h.indptr, h.indices)  # matched by identity (same_pattern)
         self._maps = maps
 
     def split(self, h: sp.spmatrix) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-        """(H_ff, H_fc) of the full tangent ``h``."""
-        h = sp.csr_matrix(h)
+        """(H_ff, H_fc) of the full tangent ``h``. Every split of one pattern shares
+        the blocks' index arrays, so that the linear solver knows them by identity."""
+        h = as_csr(h)
         if not h.has_canonical_format:
             h = h.copy()
             h.sum_duplicates()
-        same = (
-            self._pattern is not None
-            and self._pattern[0].shape == h.indptr.shape
-            and self._pattern[1].shape == h.indices.shape
-            and np.array_equal(self._pattern[0], h.indptr)
-            and np.array_equal(self._pattern[1], h.indices)
-        )
+        same = self._pattern is not None and (same_pattern(h, *self._given)
+                                              or same_pattern(h, *self._pattern))
         if not same:
             self._build(h)
         out = []
         for take, indices, indptr, shape in self._maps:
-            out.append(sp.csr_matrix((h.data[take], indices, indptr), shape=shape))
+            out.append(csr_on_pattern(h.data[take], indptr, indices, shape))
         return out[0], out[1]
 
 

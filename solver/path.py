@@ -239,8 +239,9 @@ def follow_path(
             if progress is not None:
                 progress(record)
 
-    def lin_at(x: np.ndarray) -> Linearisation:
-        return linearise(model, x, blocks, linear_solver, stability, controls.n_eigenvalues)
+    def lin_at(x: np.ndarray, previous: Linearisation | None = None) -> Linearisation:
+        return linearise(model, x, blocks, linear_solver, stability, controls.n_eigenvalues,
+                         previous)
 
     if start is None:
         n, z = segments.points[0]
@@ -315,13 +316,14 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
         split = soft and controls.soft_mode_split
         res = _correct(model, y, controls, linear_solver, blocks, soft,
                        _soft_mode(state.lin) if split else None, length_scale,
-                       fallback=cuts > 0 or step_len <= locate)
+                       fallback=cuts > 0 or step_len <= locate,
+                       newton_first=not _soft(state.lin, controls.split_first_ratio))
         newton_iterations += res.iterations
         failure, lin_new = "newton", None
         if res.converged and _jumped(state, res, blocks, controls):
             failure = "jump"
         elif res.converged:
-            lin_new = lin_at(res.x)
+            lin_new = lin_at(res.x, state.lin)
             crossed = _phase_change_inside(model, state, res.x, step_len, locate, controls)
             if (not stability or lin_new.stable) and not crossed:
                 same = state.stage == stage and state.arc < arc_new

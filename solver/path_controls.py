@@ -85,6 +85,10 @@ class PathControls:
     soft_mode_split                     from a state with a soft mode, try the split
                                         corrector (solver.constrained.soft_mode_solve)
                                         before the descent (see correctors._correct).
+    split_first_ratio                   from a soft state with λ1 ≥ split_first_ratio·λ2,
+                                        Newton first, and the split and the descent
+                                        only when it fails; below it the split first
+                                        (see correctors._correct).
     snap_extrapolate                    a snap's energy descent doubles its
                                         well-predicted steps while the energy falls
                                         (NewtonControls.extrapolate; the path's own
@@ -124,6 +128,7 @@ class PathControls:
     descent_corrector: int = 30
     soft_ratio: float = 5e-2
     soft_mode_split: bool = True
+    split_first_ratio: float = 1e-2
     snap_extrapolate: bool = False
     locate_phase_changes: bool = False
     newton: NewtonControls = field(
@@ -144,6 +149,9 @@ class PathControls:
             raise ValueError("n_scale and z_scale must be > 0")
         if not 0 < self.soft_ratio < 1:
             raise ValueError(f"soft_ratio must be in (0, 1), got {self.soft_ratio}")
+        if not 0 <= self.split_first_ratio <= self.soft_ratio:
+            raise ValueError(f"split_first_ratio must be in [0, soft_ratio = "
+                             f"{self.soft_ratio}], got {self.split_first_ratio}")
         if self.descent_corrector < 0:
             raise ValueError(f"descent_corrector must be >= 0, got {self.descent_corrector}")
         if any(not cap >= self.min_step for cap in self.segment_max_steps):

@@ -107,6 +107,11 @@ class Linearisation:
     factor: Factor | None
     eigenvalues: np.ndarray
     mode: np.ndarray | None
+    # the lowest eigenvectors (columns, orthonormal) that the next state's
+    # eigenvalues start from (ritz_eigenpairs), and how many states in a row have had
+    # them from that start since the last Lanczos solve
+    vectors: np.ndarray | None = None
+    ritz_age: int = 0
 
     @property
     def min_eigenvalue(self) -> float:
@@ -121,6 +126,54 @@ class Linearisation:
         return not (lam <= 0.0)
 
 
+#: eigenvectors carried from one state to the next for :func:`ritz_eigenpairs`
+RITZ_BLOCK = 6
+#: block inverse iterations :func:`ritz_eigenpairs` may take
+RITZ_ITERATIONS = 3
+#: a Ritz pair (μ, u) of H⁻¹ is converged when ‖H⁻¹u − μu‖ ≤ RITZ_TOLERANCE·μ: then an
+#: eigenvalue of H lies within RITZ_TOLERANCE/(1 − RITZ_TOLERANCE) of 1/μ (relative)
+RITZ_TOLERANCE = 3e-3
+#: after this many states in a row from the last state's vectors, Lanczos again
+RITZ_REFRESH = 10
+
+
+def ritz_eigenpairs(factor: Factor, start: np.ndarray, k: int,
+                    profile=None) -> tuple[np.ndarray, np.ndarray] | None:
+    """The ``k`` eigenvalues of H nearest zero (ascending, N/mm) and the block's
+    eigenvectors (columns), from the block ``start`` (n × m, m ≥ k: the last state's
+    eigenvectors) by block inverse iteration with H's ``factor`` and Rayleigh–Ritz for
+    H⁻¹, whose residuals are exact (H⁻¹ applied to each Ritz vector is known); None when
+    the two lowest pairs have not converged (RITZ_TOLERANCE) in RITZ_ITERATIONS block
+    solves, or a Ritz value of H⁻¹ is not positive.
+
+    Only for a positive definite H (the caller checks the factor's inertia): the pairs
+    found are eigenpairs of H, but that they are the lowest rests on the path: along
+    it the eigenvalues move continuously, and the block of the last state holds the
+    RITZ_BLOCK lowest. Why: ARPACK's shift-invert Lanczos takes 21 single solves a state
+    whatever its start; on the default case's states two block solves of 6 columns
+    gave the three lowest eigenvalues to 1e-7–5e-5 (relative) in a quarter of its
+    time, and on the default-mesh fig3 rod in a sixth."""
+    timed = nullcontext if profile is None else (lambda: profile.timed("eigenvalues"))
+    with timed():
+        q, _ = np.linalg.qr(np.asarray(start, dtype=float))
+        need = min(2, k)
+        for _ in range(RITZ_ITERATIONS):
+            w = np.asarray(factor.solve(q), dtype=float).reshape(q.shape)  # H⁻¹ Q
+            t = q.T @ w
+            mu, y = np.linalg.eigh(0.5 * (t + t.T))
+            order = np.argsort(-mu)  # the largest μ of H⁻¹ are the lowest λ of H
+            mu, y = mu[order], y[:, order]
+            image = w @ y  # H⁻¹ applied to the Ritz vectors q·y
+            residual = np.linalg.norm(image - (q @ y) * mu, axis=0)
+            if not np.all(mu[:k] > 0):
+                return None
+            converged = np.all(residual[:need] <= RITZ_TOLERANCE * mu[:need])
+            q, _ = np.linalg.qr(image)  # one more inverse iteration, for free
+            if converged:
+                return 1.0 / mu[:k], q
+    return None
+
+
 def linearise(
     model,
     x: np.ndarray,
@@ -128,27 +181,45 @@ def linearise(
     linear_solver: str = "auto",
     eigen: bool = True,
     k: int = 3,
+    previous: Linearisation | None = None,
 ) -> Linearisation:
     """Hessian of ``model`` at ``x``, its blocks, one factorisation and (if ``eigen``) the
-    lowest eigenpairs of H_ff."""
+    lowest eigenpairs of H_ff. With ``previous`` (the last state's, on the path), the
+    eigenpairs start from its eigenvectors (:func:`ritz_eigenpairs`) where the factor's
+    inertia shows H_ff positive definite, up to RITZ_REFRESH states in a row; else, and
+    where they do not converge, ARPACK's Lanczos (:func:`lowest_eigenpairs`)."""
     h_ff, h_fc = blocks.split(model.hessian(x))
     try:
         factor = factorize(h_ff, linear_solver)
     except (RuntimeError, ValueError, np.linalg.LinAlgError):
         factor = None
     values = np.empty(0)
-    mode = None
+    mode = vectors = None
+    age = 0
     if eigen:
-        if factor is None:
+        ritz = None
+        if (previous is not None and previous.vectors is not None and factor is not None
+                and factor.negative_pivots == 0 and previous.ritz_age < RITZ_REFRESH
+                and previous.vectors.shape[0] == h_ff.shape[0]):
+            ritz = ritz_eigenpairs(factor, previous.vectors, k,
+                                   getattr(linear_solver, "profile", None))
+        if ritz is not None:
+            values, vectors = ritz
+            age = previous.ritz_age + 1
+        elif factor is None:
             # exactly singular H_ff (the critical point itself): shift slightly below zero
             # so that the shifted matrix factorises; the eigenvalues are H_ff's own.
             diag = np.abs(h_ff.diagonal())
             sigma = -1e-8 * (float(diag.mean()) if diag.size else 1.0)
             values, vectors = lowest_eigenpairs(h_ff, None, k, linear_solver, sigma=sigma)
         else:
-            values, vectors = lowest_eigenpairs(h_ff, factor, k, linear_solver)
+            # the block for the next state, where its factor will tell its inertia
+            carried = max(k, RITZ_BLOCK) if factor.negative_pivots is not None else k
+            values, vectors = lowest_eigenpairs(h_ff, factor, carried, linear_solver)
+            values = values[:k]
         mode = normalise_mode(vectors[:, 0])
-    return Linearisation(np.array(x, copy=True), h_ff, h_fc, factor, values, mode)
+    return Linearisation(np.array(x, copy=True), h_ff, h_fc, factor, values, mode,
+                         vectors, age)
 
 
 def classify_event(perversions_before: int, perversions_after: int) -> str:
