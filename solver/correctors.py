@@ -46,6 +46,19 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     of 10 on the ci and default-mesh fig3 rods' soft stretches, at 50 factorisations
     each, while the cut step converged by the split every time).
 
+    With ``newton_first`` (the follower passes it from a soft state with
+    λ1 ≥ PathControls.split_first_ratio·λ2) Newton goes first; on a step's first try
+    (not ``fallback``) its failure fails the step, to be cut, and on a retry the split,
+    the descent and no second Newton follow. Why: with the sections' rotations and the
+    centre line's update (solver.chart.rod_rotation_move) Newton reaches further than
+    the split past the absorptions, except at the bottom of the near-fold. From the
+    default-mesh fig3 run's state 380 (n = −4.8024, λ1/λ2 = 0.012), 20 steps
+    (benchmarks/fe_unwind.py --frame): Newton alone reached n = −5.409 in 136
+    iterations, the split first −4.852 in 163. On the ci rod's whole protocol the
+    split took 1 196 iterations in 173 states split-first on every soft state, 1 270
+    in 176 with Newton first on every one and the split after its failures, 1 152 in
+    169 with Newton first from λ1 ≥ 0.01 λ2 (there Newton failed below λ1/λ2 ≈ 0.008).
+
     Why the split first: past the ci rod's absorption the path passes an almost-fold
     (λ_min 3e-10 N/mm), where the state moves millimetres along the soft mode per 1e-3
     turn and the descent and Newton both failed on most steps. Measured on the ci rod
@@ -81,7 +94,7 @@ def _correct(model, y, controls: PathControls, linear_solver, blocks,
     spent = 0
     if soft and newton_first:
         first = newton_solve(model, y, controls.newton, linear_solver, blocks)
-        if first.converged:
+        if first.converged or not fallback:
             return first
         spent = first.iterations
     if soft and soft_mode is not None:

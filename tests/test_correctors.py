@@ -44,8 +44,9 @@ def test_newton_first_takes_newtons_equilibrium_where_it_converges():
 
 def test_newton_first_falls_back_to_the_split_where_newton_fails():
     """The very soft valley (ε = 1e-10) with the clamp moved: Newton's first step along
-    q is r/ε = 1e7 and it fails (tests/test_newton.py); the split from the same start
-    then finds q = 0.1. The corrector's count is both solvers' iterations."""
+    q is r/ε = 1e7 and it fails (tests/test_newton.py). On a step's first try
+    (fallback=False) that fails the step, to be cut; on a retry the split from the same
+    start then finds q = 0.1, and the corrector's count is both solvers' iterations."""
     m = CurvedSoftValley()
     y = np.array([0.0, 0.0, 1e-3])
     newton = newton_solve(m, y, CONTROLS.newton, "superlu")
@@ -54,8 +55,8 @@ def test_newton_first_falls_back_to_the_split_where_newton_fails():
     res = _corrected(m, y, newton_first=True)
     assert res.converged and res.x[0] == pytest.approx(0.1, abs=1e-8)
     assert res.iterations == newton.iterations + split.iterations
-    # a failed split on a step's first try fails the step: here it converges either way
-    assert _corrected(m, y, newton_first=True, fallback=False).converged
+    first_try = _corrected(m, y, newton_first=True, fallback=False)
+    assert not first_try.converged and first_try.iterations == newton.iterations
 
 
 def test_split_first_ratio_must_lie_within_the_soft_ratio():
