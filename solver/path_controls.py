@@ -67,8 +67,9 @@ class PathControls:
                                         correctors._correct).
     soft_ratio                          a state's lowest mode is soft when
                                         0 < λ1 < soft_ratio·λ2 (correctors._soft): its
-                                        steps are corrected by the split and the
-                                        descent first.
+                                        steps have the split and the descent as
+                                        correctors besides Newton (split_first_ratio
+                                        says which goes first).
                                         Why 0.05, not 0.01 (before 2026-12-14): past
                                         fig2-z088's absorption (default mesh) λ1/λ2
                                         went 0.021 → 0.003 → 0.011 → 0.053 (λ2 ≈
@@ -86,9 +87,13 @@ class PathControls:
                                         corrector (solver.constrained.soft_mode_solve)
                                         before the descent (see correctors._correct).
     split_first_ratio                   from a soft state with λ1 ≥ split_first_ratio·λ2,
-                                        Newton first, and the split and the descent
-                                        only when it fails; below it the split first
-                                        (see correctors._correct).
+                                        Newton alone on a step's first try (a failure
+                                        cuts the step), Newton, the split and the
+                                        descent on its retries; below it the split
+                                        first (see correctors._correct). Why 0.01: on
+                                        the ci rod Newton failed below λ1/λ2 ≈ 0.008,
+                                        and above it reached further than the split
+                                        (docs/design-notes.md).
     snap_extrapolate                    a snap's energy descent doubles its
                                         well-predicted steps while the energy falls
                                         (NewtonControls.extrapolate; the path's own
