@@ -16,7 +16,7 @@ import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from solver.sparse_pattern import as_csr, same_pattern
+from solver.sparse_pattern import KnownPattern, as_csr
 
 METHODS = ("auto", "superlu", "pardiso")
 
@@ -245,7 +245,7 @@ class DirectSolver:
         # pattern, whose bandwidth and layout need not be measured per factorisation
         # (the Kirchhoff rod's 7 000 banded LUs of the fig3 protocol: 6.5 s of cProfile
         # time measuring bandwidths, 3 s checking canonical formats)
-        self._band: tuple[np.ndarray, np.ndarray, _BandLayout] | None = None
+        self._band: tuple[KnownPattern, _BandLayout] | None = None
         if method == "pardiso" or (method == "auto" and pardiso_available()):
             self._pardiso = PardisoLDLT()
 
@@ -258,10 +258,9 @@ class DirectSolver:
 
     def _factorize(self, matrix: sp.spmatrix) -> Factor:
         a = as_csr(matrix)
-        if self.method == "auto" and self._band is not None and same_pattern(
-                a, *self._band[:2]):
+        if self.method == "auto" and self._band is not None and self._band[0].matches(a):
             # a pattern equal to a canonical one is canonical
-            return _banded_lu(a.data, self._band[2])
+            return _banded_lu(a.data, self._band[1])
         if self.method == "auto" and not self._known_wide(a):
             kl, ku = half_bandwidths(a)
             if _narrow(a, kl, ku):
@@ -269,11 +268,9 @@ class DirectSolver:
                     a = a.copy()
                     a.sum_duplicates()
                 layout = _BandLayout.of(a, kl, ku)
-                self._band = (a.indptr.copy(), a.indices.copy(), layout)
+                self._band = (KnownPattern(a), layout)
                 return _banded_lu(a.data, layout)
-            # the arrays themselves, so that the tangents of the same pattern match
-            # by identity (same_pattern); a pattern is never changed in place
-            self._wide = [*self._wide[-1:], (a.indptr, a.indices)]
+            self._wide = [*self._wide[-1:], KnownPattern(a)]
         if self._pardiso is not None:
             factor = self._pardiso.factorize(a)
             if factor is not None:
@@ -283,7 +280,7 @@ class DirectSolver:
 
     def _known_wide(self, a: sp.csr_matrix) -> bool:
         """Is ``a``'s pattern one of the last two found too wide for the banded LU?"""
-        return any(same_pattern(a, p, i) for p, i in self._wide)
+        return any(p.matches(a) for p in self._wide)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -358,8 +355,7 @@ class _PardisoPattern:
 
     def __init__(self, pypardiso, a: sp.csr_matrix, slots: int, counts: dict):
         self.shape = a.shape
-        self.indptr, self.indices = a.indptr.copy(), a.indices.copy()
-        self._given = (a.indptr, a.indices)  # matched by identity (same_pattern)
+        self.pattern = KnownPattern(a)
         rows = _row_of_entries(a)
         self.upper = np.flatnonzero(a.indices >= rows)
         upper = sp.csr_matrix((a.data[self.upper], a.indices[self.upper],
@@ -392,9 +388,7 @@ class _PardisoPattern:
         self.counts["analyses"] += 1
 
     def matches(self, a: sp.csr_matrix) -> bool:
-        return (a.shape == self.shape and a.nnz == self.indices.size
-                and (same_pattern(a, *self._given) or same_pattern(a, self.indptr,
-                                                                  self.indices)))
+        return a.shape == self.shape and self.pattern.matches(a)
 
     def _run(self, phase: int, mnum: int, data: np.ndarray, b: np.ndarray | None = None):
         n = self.shape[0]

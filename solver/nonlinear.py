@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from solver.linear import Factor, factorize
-from solver.sparse_pattern import as_csr, csr_on_pattern, same_pattern
+from solver.sparse_pattern import KnownPattern, as_csr, csr_on_pattern
 
 __all__ = [
     "FreeBlocks",
@@ -123,7 +123,7 @@ class FreeBlocks:
         self.n_dofs = n_dofs
         self.free = np.flatnonzero(mask)
         self.clamped = np.flatnonzero(~mask)
-        self._pattern = None  # (indptr, indices) of the mapped H
+        self._pattern = None  # the KnownPattern of the mapped H
         self._maps = None
 
     def _build(self, h: sp.csr_matrix) -> None:
@@ -136,8 +136,7 @@ class FreeBlocks:
             sub.sort_indices()
             maps.append((sub.data.astype(np.int64) - 1, sub.indices.copy(), sub.indptr.copy(),
                          (self.free.size, cols.size)))
-        self._pattern = (h.indptr.copy(), h.indices.copy())
-        self._given = (h.indptr, h.indices)  # matched by identity (same_pattern)
+        self._pattern = KnownPattern(h)
         self._maps = maps
 
     def split(self, h: sp.spmatrix) -> tuple[sp.csr_matrix, sp.csr_matrix]:
@@ -147,9 +146,7 @@ class FreeBlocks:
         if not h.has_canonical_format:
             h = h.copy()
             h.sum_duplicates()
-        same = self._pattern is not None and (same_pattern(h, *self._given)
-                                              or same_pattern(h, *self._pattern))
-        if not same:
+        if self._pattern is None or not self._pattern.matches(h):
             self._build(h)
         out = []
         for take, indices, indptr, shape in self._maps:

@@ -28,13 +28,23 @@ def csr_on_pattern(data: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
     return m
 
 
-def same_pattern(a: sp.csr_matrix, indptr: np.ndarray, indices: np.ndarray) -> bool:
-    """Has ``a`` the CSR pattern (indptr, indices)? The same array objects are the same
-    pattern without a comparison."""
-    if a.indptr is indptr and a.indices is indices:
-        return True
-    return (indptr.shape == a.indptr.shape and indices.shape == a.indices.shape
-            and np.array_equal(indptr, a.indptr) and np.array_equal(indices, a.indices))
+class KnownPattern:
+    """The CSR pattern of a matrix seen once: a copy of its index arrays, and the arrays
+    themselves, so that a later matrix on the same arrays is matched with ``is`` and
+    any other by comparing the copy."""
+
+    def __init__(self, a: sp.csr_matrix):
+        self.indptr, self.indices = a.indptr.copy(), a.indices.copy()
+        self._given = (a.indptr, a.indices)
+
+    def matches(self, a: sp.csr_matrix) -> bool:
+        """Has ``a`` this pattern?"""
+        if a.indptr is self._given[0] and a.indices is self._given[1]:
+            return True
+        return (self.indptr.shape == a.indptr.shape
+                and self.indices.shape == a.indices.shape
+                and np.array_equal(self.indptr, a.indptr)
+                and np.array_equal(self.indices, a.indices))
 
 
 def as_csr(matrix: sp.spmatrix) -> sp.csr_matrix:
