@@ -26,6 +26,7 @@ from solver.nonlinear import (
     _start,
     _try_factorize,
 )
+from solver.sparse_pattern import diagonal
 
 __all__ = ["minimize_energy"]
 
@@ -90,7 +91,7 @@ def minimize_energy(
             h_ff, _ = blocks.split(model.hessian(x))
             if r <= _roundoff_level(h_ff, x):
                 return NewtonResult(x, True, iterations, "roundoff", residuals, scale, e, g)
-            diag = np.abs(h_ff.diagonal())
+            diag = np.abs(diagonal(h_ff))
             tau_unit = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
         iterations += 1
         a = h_ff + tau * sp.identity(f.size, format="csr") if tau > 0 else h_ff

@@ -16,7 +16,7 @@ import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from solver.sparse_pattern import KnownPattern, as_csr
+from solver.sparse_pattern import KnownPattern, as_csr, gather
 
 METHODS = ("auto", "superlu", "pardiso")
 
@@ -334,7 +334,7 @@ class PardisoLDLT:
             for old in self._patterns[self.PATTERNS:]:
                 old.release()
             del self._patterns[self.PATTERNS:]
-        return pattern.factorize(a.data[pattern.upper])
+        return pattern.factorize(gather(a.data, pattern.upper))
 
 
 def _symmetric(a: sp.csr_matrix) -> bool:

@@ -25,7 +25,14 @@ import numpy as np
 import scipy.sparse as sp
 
 from solver.linear import Factor, factorize
-from solver.sparse_pattern import KnownPattern, as_csr, csr_on_pattern
+from solver.sparse_pattern import (
+    KnownPattern,
+    as_csr,
+    csr_on_pattern,
+    diagonal,
+    diagonal_positions,
+    gather,
+)
 
 __all__ = [
     "FreeBlocks",
@@ -134,8 +141,11 @@ class FreeBlocks:
         for cols in (self.free, self.clamped):
             sub = numbered[self.free][:, cols].tocsr()
             sub.sort_indices()
+            shape = (self.free.size, cols.size)
+            on_diagonal = (diagonal_positions(sub.indptr, sub.indices, shape[0])
+                           if cols is self.free else None)
             maps.append((sub.data.astype(np.int64) - 1, sub.indices.copy(), sub.indptr.copy(),
-                         (self.free.size, cols.size)))
+                         shape, on_diagonal))
         self._pattern = KnownPattern(h)
         self._maps = maps
 
@@ -149,8 +159,9 @@ class FreeBlocks:
         if self._pattern is None or not self._pattern.matches(h):
             self._build(h)
         out = []
-        for take, indices, indptr, shape in self._maps:
-            out.append(csr_on_pattern(h.data[take], indptr, indices, shape))
+        for take, indices, indptr, shape, on_diagonal in self._maps:
+            out.append(csr_on_pattern(gather(h.data, take), indptr, indices, shape,
+                                      on_diagonal))
         return out[0], out[1]
 
 
@@ -242,7 +253,7 @@ def _roundoff_level(h_ff: sp.csr_matrix, x: np.ndarray) -> float:
     n_f = h_ff.shape[0]
     if n_f == 0:
         return math.inf
-    diag = float(np.max(np.abs(h_ff.diagonal())))
+    diag = float(np.max(np.abs(diagonal(h_ff))))
     return 10.0 * _EPS * math.sqrt(n_f) * diag * float(np.max(np.abs(x)))
 
 

@@ -55,6 +55,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from solver.blas_threads import sequential_openblas
 from solver.correctors import _correct, _soft, _soft_mode
 from solver.linear import DirectSolver, as_direct_solver
 from solver.model import Loads
@@ -211,6 +212,14 @@ def follow_path(
     with another count (solver.stability.descend_from_seed), else the snap descends from
     the critical state as without it.
     """
+    with sequential_openblas():  # solver/blas_threads.py: the cores for MKL and numba
+        return _follow_path(model, waypoints_nz, controls, on_step, start, linear_solver,
+                            stability, progress, keep_states, descent_store, snap_seed)
+
+
+def _follow_path(model, waypoints_nz, controls, on_step, start, linear_solver, stability,
+                 progress, keep_states, descent_store, snap_seed) -> PathResult:
+    """follow_path's body (its arguments, in its order)."""
     controls = replace(
         controls, locate_tolerance=max(controls.locate_tolerance, controls.min_step)
     )

@@ -7,24 +7,70 @@ scipy's canonical-format scan as long, several of each per Newton iteration. The
 helpers here keep the pattern's arrays as the same objects from the assembler to the
 factorisation, so that the answer is an ``is``. A pattern handed out is never changed
 in place.
+
+The blocks a solver takes from a tangent are gathers of its entries (:func:`gather`),
+on both cores: on that rod a Newton iteration gathered 13 M entries for H_ff and 6.5 M
+for its upper triangle (41 and 36 ms with numpy's fancy indexing, 17 and 9 ms here),
+and scanned every row for the diagonal (15 ms; :func:`diagonal` reads it from stored
+positions).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit, prange
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _gather(source, index, out):
+    for i in prange(index.size):
+        out[i] = source[index[i]]
+
+
+def gather(source: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``source[index]`` for a 1-D float array and an integer index array, on numba's
+    threads (a copy, bit for bit the same on any thread count)."""
+    out = np.empty(index.size, dtype=source.dtype)
+    if index.size:
+        _gather(np.ascontiguousarray(source), np.ascontiguousarray(index), out)
+    return out
+
+
+def diagonal_positions(indptr: np.ndarray, indices: np.ndarray, n: int) -> np.ndarray:
+    """Positions in ``data`` of the diagonal entries a_ii of a canonical CSR pattern
+    (n, ·), −1 where a_ii is not stored."""
+    rows = np.repeat(np.arange(n), np.diff(indptr)[:n])
+    on = np.flatnonzero(indices[:rows.size] == rows)
+    positions = np.full(n, -1, dtype=np.int64)
+    positions[rows[on]] = on
+    return positions
+
+
+def diagonal(a: sp.csr_matrix) -> np.ndarray:
+    """The diagonal of ``a``: from the positions :func:`csr_on_pattern` stored with it
+    when it has them, else scipy's scan of every row."""
+    positions = getattr(a, "diagonal_positions", None)
+    if positions is None:
+        return a.diagonal()
+    return np.where(positions >= 0, a.data[positions], 0.0)
 
 
 def csr_on_pattern(data: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
-                   shape: tuple[int, int]) -> sp.csr_matrix:
+                   shape: tuple[int, int],
+                   diagonal_at: np.ndarray | None = None) -> sp.csr_matrix:
     """The CSR matrix (data, indices, indptr), flagged canonical (the caller's pattern
     is sorted and has no duplicates), whose index arrays are ``indptr`` and ``indices``
-    themselves: scipy's constructor hands back new array objects for them."""
+    themselves: scipy's constructor hands back new array objects for them.
+    ``diagonal_at``: the pattern's :func:`diagonal_positions`, kept with the matrix as
+    ``diagonal_positions`` for :func:`diagonal`."""
     m = sp.csr_matrix((data, indices, indptr), shape=shape)
     if m.indices.dtype == indices.dtype and m.indptr.dtype == indptr.dtype:
         m.indices, m.indptr = indices, indptr
     m.has_sorted_indices = True
     m.has_canonical_format = True
+    if diagonal_at is not None:
+        m.diagonal_positions = diagonal_at
     return m
 
 

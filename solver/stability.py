@@ -27,6 +27,7 @@ from solver.constrained import constrained_minimum
 from solver.descent import minimize_energy
 from solver.linear import Factor, factorize
 from solver.nonlinear import FreeBlocks, NewtonControls, NewtonResult, residual_resolution
+from solver.sparse_pattern import diagonal
 
 __all__ = [
     "Linearisation",
@@ -209,7 +210,7 @@ def linearise(
         elif factor is None:
             # exactly singular H_ff (the critical point itself): shift slightly below zero
             # so that the shifted matrix factorises; the eigenvalues are H_ff's own.
-            diag = np.abs(h_ff.diagonal())
+            diag = np.abs(diagonal(h_ff))
             sigma = -1e-8 * (float(diag.mean()) if diag.size else 1.0)
             values, vectors = lowest_eigenpairs(h_ff, None, k, linear_solver, sigma=sigma)
         else:
