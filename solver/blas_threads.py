@@ -6,9 +6,9 @@ and small dense blocks there (ARPACK's and the Ritz pass's orthogonalisations, t
 predictor's products), but with more than one thread its idle threads keep spinning
 after each call and take the cores from the next PARDISO solve or kernel call. On the
 default-mesh fig3 rod (78 147 dofs, 2 cores, ``benchmarks/fe_unwind.py --frame``) a
-back-substitution took 52 ms inside ARPACK and 74 ms in the predictor with OpenBLAS on
-two threads, against 23 and 22 ms on one, as long as on its own; a tangent 0.19 s
-against 0.14 s.
+back-substitution took 51 ms inside ARPACK and 72 ms in the predictor with OpenBLAS on
+two threads, against 23 and 26 ms on one (23 ms on its own); over 8 steps a tangent
+0.174 s against 0.135 s (docs/design-notes.md, "numpy's BLAS threads").
 """
 
 from __future__ import annotations
