@@ -62,6 +62,7 @@ import scipy.sparse as sp
 from kirchhoff import rod_derivatives as rd
 from kirchhoff import rod_kernel as rk
 from solver.model import Chirality, Loads
+from solver.sparse_pattern import csr_on_pattern
 
 __all__ = ["KirchhoffRod", "RodStiffness", "build_rod", "write_rod_results"]
 
@@ -395,8 +396,11 @@ class KirchhoffRod:
             self._bend_positions, self._csr_indices.size)
 
     def _hessian_matrix(self, ev) -> sp.csr_matrix:
-        return sp.csr_matrix((ev["hessian_data"].copy(), self._csr_indices, self._csr_indptr),
-                             shape=(self.n_dofs, self.n_dofs))
+        # on the pattern's own arrays, flagged canonical: the solver's layers then know
+        # the pattern by identity instead of comparing and scanning 57 k indices at each
+        # of a protocol's ~4 000 tangents (solver.sparse_pattern)
+        return csr_on_pattern(ev["hessian_data"].copy(), self._csr_indptr, self._csr_indices,
+                              (self.n_dofs, self.n_dofs))
 
     def energy(self, x: np.ndarray) -> float:
         """Stored energy, N·mm (inf where x is inadmissible, see _admissible)."""

@@ -28,12 +28,22 @@ def _gather(source, index, out):
         out[i] = source[index[i]]
 
 
+#: Below this many entries :func:`gather` is numpy's own (one thread). A parallel region
+#: waits for its slowest thread, and on a busy machine a worker thread may wait a time
+#: slice to be scheduled: the Kirchhoff rod's 57 k-entry gathers (7 936 of them in the
+#: paper's protocol, both cores busy with other runs) took 0.87 ms on average on numba's
+#: threads, against a median of 0.13 ms and 0.06 ms with fancy indexing.
+PARALLEL_GATHER_MIN = 1 << 20
+
+
 def gather(source: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """``source[index]`` for a 1-D float array and an integer index array, on numba's
-    threads (a copy, bit for bit the same on any thread count)."""
+    """``source[index]`` for a 1-D float array and an integer index array: on numba's
+    threads from PARALLEL_GATHER_MIN entries on, else numpy's fancy indexing (a copy,
+    bit for bit the same either way)."""
+    if index.size < PARALLEL_GATHER_MIN:
+        return source[index]
     out = np.empty(index.size, dtype=source.dtype)
-    if index.size:
-        _gather(np.ascontiguousarray(source), np.ascontiguousarray(index), out)
+    _gather(np.ascontiguousarray(source), np.ascontiguousarray(index), out)
     return out
 
 

@@ -45,9 +45,11 @@ def test_the_repositorys_horizontal_sweeps_load():
 
     fe = load_sweep(CASES / "sweeps" / "phase-horizontal-fe.toml")
     assert fe.stages == ("mesh", "solve", "kirchhoff", "post")
-    assert [pp.horizontal_height(v.case) for v in fe.variants] == [0.93, 0.88, 0.82, 0.75,
-                                                                   0.65, 0.55]
+    # the heights below the Fig. 2 cases first
+    assert [pp.horizontal_height(v.case) for v in fe.variants] == [0.75, 0.65, 0.55, 0.82,
+                                                                   0.88, 0.93]
     assert {v.case.mesh.elements_per_coil for v in fe.variants} == {24}  # the default mesh
+    assert {v.case.solver.threads for v in fe.variants} == {1}  # one core per dask worker
     rod = load_sweep(CASES / "sweeps" / "phase-horizontal-rod.toml")
     heights = sorted(pp.horizontal_height(v.case) for v in rod.variants)
     assert heights == pytest.approx(np.arange(0.40, 0.951, 0.05), abs=1e-12)

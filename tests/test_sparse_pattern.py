@@ -9,6 +9,7 @@ import pytest
 import scipy.sparse as sp
 from threadpoolctl import ThreadpoolController, threadpool_info
 
+import solver.sparse_pattern as sparse_pattern
 from solver.blas_threads import sequential_openblas
 from solver.model import Chirality, Loads
 from solver.nonlinear import FreeBlocks
@@ -24,7 +25,10 @@ def _random_symmetric(n: int = 300, density: float = 0.03, seed: int = 0) -> sp.
     return a
 
 
-def test_gather_is_fancy_indexing():
+@pytest.mark.parametrize("parallel_from", [0, 1 << 20])
+def test_gather_is_fancy_indexing(monkeypatch, parallel_from):
+    """On numba's threads (every size from 0 on) and below the threshold alike."""
+    monkeypatch.setattr(sparse_pattern, "PARALLEL_GATHER_MIN", parallel_from)
     rng = np.random.default_rng(1)
     source = rng.standard_normal(10_000)
     for index in (rng.integers(0, source.size, 7_000),
