@@ -329,7 +329,7 @@ def _advance(model, state, segments, controls, blocks, linear_solver, stability,
                        newton_first=not _soft(state.lin, controls.split_first_ratio))
         newton_iterations += res.iterations
         failure, lin_new = "newton", None
-        if res.converged and _jumped(state, res, blocks, controls):
+        if res.converged and _jumped(model, state, res, n_new, z_new, controls):
             failure = "jump"
         elif res.converged:
             lin_new = lin_at(res.x, state.lin)

@@ -158,10 +158,12 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     g_after = outcome.result.gradient
     loads_after = model.loads(outcome.x, g_after)
     c = blocks.clamped
-    # trapezoidal, as in step_control._jumped: its error is O(Δ³) where the descent found the same
-    # branch again, so such a non-snap releases ~nothing; the first-order g_A·Δx_c left
-    # O(Δ²) ~ 1e-9·E there (measured on the ci rod's mixed state, Δn ~ 1e-4), above
-    # release_tolerance, and each was reported as a 'snap'. For a real snap Δx_c is the
+    # trapezoidal along the clamped dofs' chords (over a located bracket the chords'
+    # error against step_control._clamp_work's arcs is ~(Δφ)² ~ 1e-7 of it): its error
+    # is O(Δ³) where the descent found the same branch again, so such a non-snap
+    # releases ~nothing; the first-order g_A·Δx_c left O(Δ²) ~ 1e-9·E there (measured
+    # on the ci rod's mixed state, Δn ~ 1e-4), above release_tolerance, and each was
+    # reported as a 'snap'. For a real snap Δx_c is the
     # located bracket, and the jump of g_c across it changes the work negligibly.
     dx_c = outcome.x[c] - x_before[c]
     work = 0.5 * float((g_from[c] + g_after[c]) @ dx_c) if kind == "fold" else 0.0

@@ -404,6 +404,37 @@ def test_inextensible_limit():
     assert np.all(d2 / np.abs(out[2]) < 2e-3)
 
 
+def test_the_jump_tests_work_is_the_clamps_in_n_and_z():
+    """The path follower's energy-balance test (solver.step_control._jumped) takes the
+    clamps' work as the trapezoidal rule in (n, z) over the generalised forces. On a
+    genuine unwinding step of 0.05 turn (3 coils at 12 elements per coil, z = 0.82 L,
+    both ends Newton-converged) that matches the energy change to 0.7 % (the rule's
+    O(h³) error; bound 2 %), and the step is not a jump. The rule along the clamped
+    dofs' chords, which the test used before, missed it by 29 %, beyond the 20 % of
+    jump_tolerance: the clamp's torque is a couple of large forces on nodes one edge
+    apart, each moving on an arc, so the step was rejected."""
+    from solver.nonlinear import NewtonResult
+    from solver.path_controls import PathControls
+    from solver.step_control import _clamp_work, _jumped, _State
+
+    rod = _short_helix(epc=12, coils=3.0)
+    geometry = case_from_dict({"geometry": {"coils": 3.0}}).geometry
+    z = 0.82 * rod.length
+    x = _walk(rod, rod.natural_state(), (3.0, geometry.z0), (3.0, z), 8)
+    xa = _walk(rod, x, (3.0, z), (2.5, z), 10)
+    xb = _walk(rod, xa, (2.5, z), (2.45, z), 4)
+    ga, gb = rod.gradient(xa), rod.gradient(xb)
+    ea, eb = rod.energy(xa), rod.energy(xb)
+    work = _clamp_work(rod, 2.5, z, ga, 2.45, z, gb)
+    assert abs((eb - ea) - work) < 0.02 * abs(eb - ea)
+    c = rod.clamped
+    chord = 0.5 * float((ga[c] + gb[c]) @ (xb[c] - xa[c]))
+    assert abs((eb - ea) - chord) > PathControls().jump_tolerance * abs(eb - ea)
+    state = _State(xa, ga, ea, None, 0, 0.0, 2.5, z, 0.01, 0)
+    res = NewtonResult(xb, True, 4, "converged", [], 1.0, eb, gb, 0)
+    assert not _jumped(rod, state, res, 2.45, z, PathControls())
+
+
 def test_write_rod_results_with_the_shared_follower(tmp_path):
     """A short protocol through solver.path: files, columns, shapes, and the energy
     balance ΔE = ∫ 2π M dn + T dz along the (snap-free) path, trapezoidal rule; its
