@@ -117,7 +117,7 @@ assert travel["start"] > 0.6 and travel["end"] < 0.3
 
 # %%
 # The plateau against the biphasic model at n = 0: within 5 %. Six coils leave
-# boundary layers of ~0.4 coil at each clamp; measured 2.4 %.
+# boundary layers of ~0.4 coil at each clamp; measured 2.9 %.
 plateau = summary["plateau_torque_mean"]
 at_zero = equilibrium(biphasic_rod, 0.0, z).torque
 print(f"plateau {plateau:.5f} N·mm, biphasic at n = 0 {at_zero:.5f} N·mm "
@@ -128,7 +128,8 @@ assert abs(plateau / at_zero - 1) < 0.05
 # The energy balance: between the snaps the energy change equals the mandrels' work
 # ∫(2πM dn + T dz), per snap-free stretch of the unwinding, relative to that
 # stretch's work. What is left is the trapezoidal rule's error on steps of up to
-# 0.02 n0 where M(n) bends next to the snaps: measured 8.9e-5, asserted 5e-4.
+# 0.05 turn (kirchhoff.rod_output.ROD_STEP_TURNS) where M(n) bends next to the snaps:
+# measured 6.4e-5, asserted 5e-4.
 balance = summary["energy_balance_unwinding"]
 print(f"energy balance over the unwinding: {balance['relative']:.1e} of the work")
 assert balance["relative"] < 5e-4

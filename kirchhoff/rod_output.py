@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import base64
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ from solver.output import (
     write_pvd,
 )
 from solver.path import PathError, controls_from_case, follow_path, waypoints_from_case
+from solver.path_controls import PathControls
 
 __all__ = ["ROD_COLUMNS", "rod_state_label", "write_rod_results", "polyline_vtp"]
 
@@ -124,6 +126,24 @@ def _handedness_at(rod: KirchhoffRod, chirality) -> np.ndarray:
     return values[np.clip(np.searchsorted(stations, s), 0, len(values) - 1)]
 
 
+#: the rod's largest step where n changes, turns: the once-per-turn oscillation of M
+#: sampled at 20 states a turn, as the FE rod's steps (0.03–0.05 turn, held by Newton's
+#: reach) sample it. The rod's Newton reaches further: with the branch check's work
+#: in (n, z) (solver.step_control._clamp_work) its steps grew to the case's max_step,
+#: 0.12 turn on the ci rod, and its mean plateau over ~10 mixed states moved by 7 %.
+ROD_STEP_TURNS = 0.05
+
+
+def resolved_steps(controls: PathControls, waypoints) -> PathControls:
+    """``controls`` with every segment along which n changes capped at ROD_STEP_TURNS
+    (normalised by n_scale); the stretches at constant n keep their caps."""
+    cap = ROD_STEP_TURNS / controls.n_scale
+    caps = [controls.max_step_on(k) for k in range(len(waypoints) - 1)]
+    caps = tuple(min(c, cap) if abs(b[0] - a[0]) > 1e-12 else c
+                 for c, a, b in zip(caps, waypoints[:-1], waypoints[1:], strict=True))
+    return replace(controls, segment_max_steps=caps)
+
+
 def write_rod_results(case, results_dir, on_progress: Callable | None = None,
                       *, linear_solver: str | None = None) -> list[Path]:
     """Run the case's protocol on the Kirchhoff rod; write rod.csv and the shapes.
@@ -142,12 +162,13 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
         linear_solver = case.solver.linear_solver
     # the continuous absorption located as a snap is (solver.path.PathControls.
     # locate_phase_changes): the rod's steps are 0.03–0.1 turn there
-    controls = controls_from_case(
+    controls = resolved_steps(controls_from_case(
         case, predictor=getattr(case.solver, "predictor", "quadratic"),
         locate_phase_changes=True,
         newton=NewtonControls(tolerance=case.solver.tolerance,
                               max_iterations=case.solver.max_iterations,
-                              descent_iterations=case.solver.snap_iterations))
+                              descent_iterations=case.solver.snap_iterations)),
+        case.protocol.waypoints(case.geometry))
     csv_path, pvd_path = results / "rod.csv", results / "rod.pvd"
     # not fsynced (solver.output.atomic_write_bytes): a kill leaves whole files all the
     # same, and the rod is rerun in seconds after a crash of the machine; the fsyncs,
