@@ -152,9 +152,10 @@ def _clamp_work(model, n_a: float, z_a: float, g_a: np.ndarray, n_b: float, z_b:
     the torque's work (R the helix radius, d the couple's arm, Δφ the clamp's turn).
     On the Kirchhoff rod's fig3 protocol the converged steps of 0.03–0.06 turn missed
     the energy change by 6–35 % of the work, and 140 of its 160 failed tries were such
-    'jumps' off a branch they had not left; with the rule in (n, z) the protocol took
-    261 states instead of 472, and its steps' energy changes matched the work to
-    8e-4 (median; 1.2e-2 at the 99th percentile, near M = 0). The FE rod's clamp faces
+    'jumps' off a branch they had not left; with the rule in (n, z) its steps grew to
+    the case's max_step (260 states instead of 473; the rod now caps them at 0.05 turn,
+    kirchhoff.rod_output.ROD_STEP_TURNS), and its steps' energy changes matched the work
+    to 8e-4 (median; 1.2e-2 at the 99th percentile, near M = 0). The FE rod's clamp faces
     spread the couple over the section: 0.9 % (median) on the ci rod against 7e-4."""
     c = np.asarray(model.clamped)  # clamp_values' order (blocks.clamped is sorted)
     rn_a, rz_a = _clamp_rates(model, n_a, z_a)
