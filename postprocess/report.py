@@ -29,10 +29,12 @@ import numpy as np
 
 from postprocess import plots
 from postprocess.contact import contact_warnings, format_contact
+from postprocess.passages import format_passages, passage_frames, self_passages
 from postprocess.summary import FLICKER_WINDOW, case_summary, write_summary
 from postprocess.tables import case_tables, read_optional
 
-__all__ = ["postprocess_case", "fe_centerlines", "frame_centerline", "write_contact_csv",
+__all__ = ["postprocess_case", "fe_centerlines", "fe_self_passages", "frame_centerline",
+           "write_contact_csv",
            "report_html"]
 
 # the traction/reaction difference above which the report warns (issue 7: < 1 % expected
@@ -106,6 +108,32 @@ def fe_centerlines(cdir, frames: list[tuple[float, str]], history: dict) -> list
         z = float(history["z"][i[0]]) if i.size else math.nan
         out.append({"step": int(t), "n": n, "z": z, "s": s, "centerline": c})
     return out
+
+
+def fe_self_passages(cdir, frames: list[tuple[float, str]], history: dict, n0: float):
+    """postprocess.passages.self_passages over the frames it asks for (the first, the
+    last, each event's and the one before each event) of an FE run."""
+    steps = np.asarray(history["step"], dtype=float).astype(int)
+    events = [int(steps[i]) for i, e in enumerate(history.get("event", [])) if e]
+    names = {int(t): name for t, name in frames}
+    wanted = passage_frames(list(names), events)
+    states, reference = [], None
+    for step in wanted:
+        arrays = _frame_arrays(cdir.results / names[step], ("Points", "displacement",
+                                                             "arclength"))
+        if "displacement" not in arrays or "arclength" not in arrays:
+            continue
+        if reference is None:
+            reference = arrays["Points"].shape
+        if arrays["Points"].shape != reference:  # not the first frame's mesh
+            continue
+        i = np.flatnonzero(steps == step)
+        if not i.size:
+            continue
+        states.append({"step": step, "n": float(history["n"][i[0]]),
+                       "points": arrays["Points"] + arrays["displacement"],
+                       "arclength": arrays["arclength"]})
+    return self_passages(states, n0)
 
 
 def _frame_arrays(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -446,6 +474,11 @@ def postprocess_case(case, cdir) -> list[Path]:
         summary["self_contact"] = {"states_checked": len(states),
                                    "states_in_contact": len({c["step"] for c in contact}),
                                    "regions": len(contact)}
+        linking, passages = fe_self_passages(cdir, frames, tables["fe"], case.geometry.coils)
+        summary["self_passages"] = {"frames_checked": [r["step"] for r in linking],
+                                    "linking": [r["linking"] for r in linking],
+                                    "passages": passages}
+        contact_text = contact_text + format_passages(passages)
     written.append(write_summary(summary, res / "summary.json"))
 
     renders: list[Path] = []

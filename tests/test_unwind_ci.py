@@ -102,6 +102,16 @@ def test_ci_reports_only_stable_states(ci_run):
     assert np.all(np.asarray(h["min_eigenvalue"], dtype=float) > 0)
 
 
+def test_ci_injection_and_absorption_do_not_pass_the_rod_through_itself(ci_run):
+    """The linking number of the rod's ribbon (postprocess.passages) at the first and
+    last frames and around both events: one value, no passage. (The same check finds
+    the passages of the paper's rod's snaps at z/L = 0.65, docs/results.md.)"""
+    _, summary, _ = ci_run
+    checked = summary["self_passages"]
+    assert len(checked["frames_checked"]) >= 5  # first, last, two events and their eves
+    assert len(set(checked["linking"])) == 1 and checked["passages"] == []
+
+
 def test_ci_perversion_travels_monotonically_from_the_turned_clamp(ci_run):
     """The top clamp turns: the perversion enters there (s/L near 1 is the top) and
     moves down without a step back larger than one element (1/36 of L)."""
