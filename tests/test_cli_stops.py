@@ -24,3 +24,33 @@ def test_a_kirchhoff_rod_that_stops_is_exit_1_with_one_message(tmp_path, monkeyp
     out, err = capsys.readouterr()  # the command's messages are its lines on stdout
     assert out.count("the Kirchhoff rod stopped: path following stopped on stage 1") == 1
     assert "Traceback" not in out + err
+
+
+def test_a_passage_of_the_rod_through_itself_stops_the_solve(tmp_path, monkeypatch, capsys):
+    """The solve stage checks the linking number of the rod's ribbon (mesh/linking.py)
+    at its first state and at every event; where it is not the natural state's, the
+    rod passed through itself (which a solver without contact allows), and the run stops
+    there: exit status 1, one message, the state kept. Here the check is made to see a
+    passage at the first state of a short stretch of the ci rod (the geometry itself is
+    tested in tests/test_linking.py)."""
+    import helixfem.solve_stage as stage
+
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text(
+        "[geometry]\ncoils = 3.0\n[mesh]\ncore_divisions = 1\nring_divisions = 1\n"
+        "elements_per_coil = 12\n[protocol]\npath = [[3.0, 0.3]]\n"
+        "[solver]\nstability = false\n")
+    natural = stage.StateWriter.linking
+
+    def linking(self, x, n):
+        value = natural(self, x, n)
+        return value if not hasattr(self, "checked") else value + 2
+
+    monkeypatch.setattr(stage.StateWriter, "linking", linking)
+    assert main(["solve", str(case)]) == 1
+    out, err = capsys.readouterr()
+    assert out.count("the rod passed through itself") == 1
+    assert "Traceback" not in out + err
+    rows = (case / "results" / "history.csv").read_text().strip().splitlines()
+    assert len(rows) == 2  # the header and the state the check was made at
