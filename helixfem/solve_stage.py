@@ -20,7 +20,6 @@ those of that step (solver.output), so a resume continues exactly.
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -271,18 +270,6 @@ class SelfPassage(RuntimeError):
     contact, so the path beyond is not the rod's; the run stops there."""
 
 
-def surface_line(rod_mesh) -> np.ndarray:
-    """One node per cross-section (by reference arclength, ascending), at the same place
-    of every section: the section point of largest local x, then y (mesh.rodmesh's
-    ``section`` coordinates), a material line on the surface."""
-    key = np.round(np.asarray(rod_mesh.arclength, dtype=float), 9)
-    _, station = np.unique(key, return_inverse=True)
-    local = np.round(np.asarray(rod_mesh.section, dtype=float), 9)
-    order = np.lexsort((-local[:, 1], -local[:, 0], station))
-    first = np.flatnonzero(np.r_[True, np.diff(station[order]) != 0])
-    return order[first]
-
-
 class StateWriter:
     """The follower's ``on_step``: what each converged stable state leaves, in this
     order: its history.csv row (with the handedness, the contact gap and the clamps'
@@ -308,24 +295,19 @@ class StateWriter:
         self.saved = (start.step if start is not None else None, 0, 0, 0)
         # the linking number of the natural state (the undeformed mesh, the clamp not
         # turned), which every state of the path keeps unless the rod passed through
-        # itself; checked at the session's first state and at every event (~1 s each
-        # on the default mesh)
-        self.edge = surface_line(rod_mesh)
-        self.ends = math.nan
-        self.natural_linking = self.linking(np.zeros(model.n_dofs), case.geometry.coils)
+        # itself; checked at the first state of each solve (a resumed one's too) and at
+        # every event (~1 s each on the default mesh)
+        from postprocess.passages import Ribbon
+
+        natural = model.positions(np.zeros(model.n_dofs))
+        self.ribbon = Ribbon(natural, rod_mesh.arclength)
+        self.natural_linking = self.ribbon.linking(natural, 0.0)
         self.checked = False
 
     def linking(self, x: np.ndarray, n: float) -> int:
-        """The linking number of the state x at winding n (mesh.linking.rod_linking)."""
-        from mesh.linking import end_angle, rod_linking
-        from postprocess.passages import frame_ribbon
-
-        centre, surface, _ = frame_ribbon(self.model.positions(x), self.rod_mesh.arclength,
-                                          self.edge)
-        turns = float(n) - float(self.case.geometry.coils)
-        if not math.isfinite(self.ends):
-            self.ends = end_angle(centre, surface, turns)
-        return rod_linking(centre, surface, turns, self.ends)
+        """The linking number of the state x at winding n (postprocess.passages)."""
+        return self.ribbon.linking(self.model.positions(x),
+                                   float(n) - float(self.case.geometry.coils))
 
     def __call__(self, record: StepRecord) -> None:
         self.write(record)
@@ -334,7 +316,7 @@ class StateWriter:
             linking = self.linking(record.x, record.n)
             if linking != self.natural_linking:
                 where = (f"in the {record.event} at n = {record.n:.6g}" if record.event
-                         else f"before the session's first state, at n = {record.n:.6g}")
+                         else f"before this solve's first state, at n = {record.n:.6g}")
                 raise SelfPassage(
                     f"the rod passed through itself {where} (step {record.step}): the "
                     f"linking number of its centre line and a surface line is {linking}, "

@@ -47,6 +47,7 @@ __all__ = [
     "section_stations",
     "section_centerline",
     "section_frames",
+    "frame_centerline",
     "winding_rate",
     "local_axis",
     "clamped_rod_axis",
@@ -168,6 +169,23 @@ def section_frames(rod_mesh: RodMesh, x: np.ndarray, stations: SectionStations |
 
 
 # ---------------------------------------------------------------------------- handedness
+
+
+def frame_centerline(points: np.ndarray, arclength: np.ndarray):
+    """(s, centres): the mean of the current node positions of each cross-section
+    (nodes of equal reference arclength), s ascending, mm. The O-grid section is symmetric
+    under quarter turns, so the mean of its nodes is the section centre exactly in the
+    reference state; deformed, it differs from the area centroid by the strain times the
+    section size (≪ d), which is below what the contact test resolves. Needs only the
+    frame, not the mesh files (reading those imports all of VTK: 20 s here)."""
+    key = np.round(np.asarray(arclength, dtype=float) / max(float(np.max(arclength)), 1e-300),
+                   9)
+    s_key, station = np.unique(key, return_inverse=True)
+    count = np.bincount(station).astype(float)
+    centres = np.stack([np.bincount(station, weights=points[:, i]) / count for i in range(3)],
+                       axis=1)
+    s = np.bincount(station, weights=np.asarray(arclength, dtype=float)) / count
+    return s, centres
 
 
 def polyline_arclength(points: np.ndarray) -> np.ndarray:

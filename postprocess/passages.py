@@ -11,40 +11,49 @@ Which frames: the first, the last, every event's frame and the last frame before
 event (a run's frames are every [output] vtu_every-th state and every snap), so a
 passage is bracketed by the two frames between which the linking number changed. The
 material line: in each cross-section the node farthest from the axis in the first
-frame (the outside of the coil; the O-grid's node there is the same one in every
-section of a uniform helix). Each frame costs ~1 s on the default mesh (the O(m²)
-pairs of segments). Pure functions on arrays, and one reader of a run's frames.
+frame, or in the natural state for the solve's own check (the outside of the coil; the
+O-grid's node there is the same one in every section of a uniform helix). Each frame
+costs ~1 s on the default mesh (the O(m²) pairs of segments). On arrays; the frames are
+read by postprocess.report.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from mesh.linking import end_angle, rod_linking
+from mesh.rodgeometry import frame_centerline
 
-__all__ = ["format_passages", "frame_ribbon", "passage_frames", "self_passages"]
+__all__ = ["Ribbon", "format_passages", "passage_frames", "self_passages"]
 
 
-def frame_ribbon(points: np.ndarray, arclength: np.ndarray, edge: np.ndarray | None = None):
-    """(centre (m, 3), surface (m, 3), edge): the section centres (the mean of each
-    section's nodes, sections by equal reference arclength, s ascending) and the
-    material line of the nodes ``edge`` (one per section, in that order); ``edge``
-    None picks, in each section, the node farthest from the z axis in ``points``."""
-    points = np.asarray(points, dtype=float)
-    key = np.round(np.asarray(arclength, dtype=float) / max(float(np.max(arclength)), 1e-300),
-                   9)
-    _, station = np.unique(key, return_inverse=True)
-    count = np.bincount(station).astype(float)
-    centre = np.stack([np.bincount(station, weights=points[:, i]) / count for i in range(3)],
-                      axis=1)
-    if edge is None:
-        radial = np.hypot(points[:, 0], points[:, 1])
+class Ribbon:
+    """The linking number of a rod's states, all measured on one ribbon: the section
+    centres (mesh.rodgeometry.frame_centerline) and, in each section, the node farthest
+    from the z axis in the ``reference`` positions (N, 3) mm (the natural state, or a
+    run's first frame), whose end angle (mesh.linking.end_angle) at ``turns`` (n − n0)
+    fixes the closure for every later state. ``arclength`` (N,) mm: the nodes' reference
+    arclength, which groups them into sections."""
+
+    def __init__(self, reference: np.ndarray, arclength: np.ndarray, turns: float = 0.0):
+        self.arclength = np.asarray(arclength, dtype=float)
+        reference = np.asarray(reference, dtype=float)
+        _, station = np.unique(np.round(self.arclength / max(float(np.max(self.arclength)),
+                                                             1e-300), 9),
+                               return_inverse=True)
+        radial = np.hypot(reference[:, 0], reference[:, 1])
         order = np.lexsort((-radial, station))  # by section, the farthest first
-        first = np.flatnonzero(np.r_[True, np.diff(station[order]) != 0])
-        edge = order[first]
-    return centre, points[edge], edge
+        self.edge = order[np.flatnonzero(np.r_[True, np.diff(station[order]) != 0])]
+        self.ends = end_angle(*self._lines(reference), turns)
+
+    def _lines(self, points: np.ndarray):
+        _, centre = frame_centerline(points, self.arclength)
+        return centre, points[self.edge]
+
+    def linking(self, points: np.ndarray, turns: float) -> int:
+        """The linking number (mesh.linking.rod_linking) of the state whose current
+        node positions are ``points``, the clamp turned by ``turns`` from n0."""
+        return rod_linking(*self._lines(np.asarray(points, dtype=float)), turns, self.ends)
 
 
 def self_passages(frames: list[dict], n0: float) -> tuple[list[dict], list[dict]]:
@@ -53,15 +62,12 @@ def self_passages(frames: list[dict], n0: float) -> tuple[list[dict], list[dict]
     stretched state). Returns (the linking number of each frame: dicts step, n,
     linking; the passages: dicts step_before, step_after, n_before, n_after,
     linking_before, linking_after, between consecutive frames whose numbers differ)."""
-    rows: list[dict] = []
-    edge, ends = None, math.nan
-    for f in frames:
-        centre, surface, edge = frame_ribbon(f["points"], f["arclength"], edge)
-        turns = float(f["n"]) - n0
-        if not math.isfinite(ends):
-            ends = end_angle(centre, surface, turns)
-        rows.append({"step": int(f["step"]), "n": float(f["n"]),
-                     "linking": rod_linking(centre, surface, turns, ends)})
+    if not frames:
+        return [], []
+    first = frames[0]
+    ribbon = Ribbon(first["points"], first["arclength"], float(first["n"]) - n0)
+    rows = [{"step": int(f["step"]), "n": float(f["n"]),
+             "linking": ribbon.linking(f["points"], float(f["n"]) - n0)} for f in frames]
     passages = [{"step_before": a["step"], "step_after": b["step"], "n_before": a["n"],
                  "n_after": b["n"], "linking_before": a["linking"],
                  "linking_after": b["linking"]}

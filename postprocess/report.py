@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mesh.rodgeometry import frame_centerline
 from postprocess import plots
 from postprocess.contact import contact_warnings, format_contact
 from postprocess.passages import format_passages, passage_frames, self_passages
@@ -59,23 +60,6 @@ def _frames(results: Path) -> list[tuple[float, str]]:
     if not pvd.exists():
         return []
     return [(t, f) for t, f in read_pvd(pvd) if (results / f).exists()]
-
-
-def frame_centerline(points: np.ndarray, arclength: np.ndarray):
-    """(s, centres): the mean of the current node positions of each cross-section
-    (nodes of equal reference arclength), s ascending, mm. The O-grid section is symmetric
-    under quarter turns, so the mean of its nodes is the section centre exactly in the
-    reference state; deformed, it differs from the area centroid by the strain times the
-    section size (≪ d), which is below what the contact test resolves. Needs only the
-    frame, not the mesh files (reading those imports all of VTK: 20 s here)."""
-    key = np.round(np.asarray(arclength, dtype=float) / max(float(np.max(arclength)), 1e-300),
-                   9)
-    s_key, station = np.unique(key, return_inverse=True)
-    count = np.bincount(station).astype(float)
-    centres = np.stack([np.bincount(station, weights=points[:, i]) / count for i in range(3)],
-                       axis=1)
-    s = np.bincount(station, weights=np.asarray(arclength, dtype=float)) / count
-    return s, centres
 
 
 def fe_centerlines(cdir, frames: list[tuple[float, str]], history: dict) -> list[dict]:

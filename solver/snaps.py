@@ -163,8 +163,8 @@ def _snap(model, state, res: NewtonResult, lin_new, failure, n_new, z_new, arc, 
     # is O(Δ³) where the descent found the same branch again, so such a non-snap
     # releases ~nothing; the first-order g_A·Δx_c left O(Δ²) ~ 1e-9·E there (measured
     # on the ci rod's mixed state, Δn ~ 1e-4), above release_tolerance, and each was
-    # reported as a 'snap'. For a real snap Δx_c is the
-    # located bracket, and the jump of g_c across it changes the work negligibly.
+    # reported as a 'snap'. For a real snap Δx_c is the located bracket, and the jump
+    # of g_c across it changes the work negligibly.
     dx_c = outcome.x[c] - x_before[c]
     work = 0.5 * float((g_from[c] + g_after[c]) @ dx_c) if kind == "fold" else 0.0
     # half the difference of the left and right rules (_no_jump)

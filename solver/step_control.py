@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver.model import Loads
 from solver.nonlinear import NewtonResult
 from solver.path_controls import PathControls
 from solver.stability import Linearisation
@@ -117,49 +118,33 @@ def _jumped(model, state: _State, res: NewtonResult, n_new: float, z_new: float,
             controls: PathControls) -> bool:
     """Did Newton leave the branch? Along a branch dE = 2πM dn + T dz, so the energy
     change of a step must match the clamps' work, the trapezoidal rule in (n, z) over
-    the generalised forces ∂E/∂n = g_c·∂x_c/∂n and ∂E/∂z = g_c·∂x_c/∂z at both ends
-    (:func:`_clamp_work`), up to the rule's O(h³) error; a converged state that misses
-    it by more than ``jump_tolerance`` of the step's work lies on another branch (Newton
-    slid across a fold). Such a step is cut like a failed one, which bisects towards
-    the fold."""
-    work = _clamp_work(model, state.n, state.z, state.gradient, n_new, z_new,
-                       res.gradient)
+    the loads at both ends (:func:`_clamp_work`), up to the rule's O(h³) error; a
+    converged state that misses it by more than ``jump_tolerance`` of the step's work
+    lies on another branch (Newton slid across a fold). Such a step is cut like a failed
+    one, which bisects towards the fold."""
+    work = _clamp_work(model.loads(state.x, state.gradient), model.loads(res.x, res.gradient),
+                       n_new - state.n, z_new - state.z)
     de = res.energy - state.energy
     noise = 1e3 * np.finfo(float).eps * max(abs(res.energy), abs(state.energy))
     return abs(de - work) > controls.jump_tolerance * max(abs(work), abs(de)) + noise
 
 
-def _clamp_rates(model, n: float, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """∂x_c/∂n and ∂x_c/∂z of the clamped dofs' values at (n, z), by central
-    differences of model.clamp_values (steps 1e-6 turn and 1e-6 mm·max(1, |z|): the
-    clamps are rotations and translations, so the error is ~1e-11 of the rates)."""
-    hn, hz = 1e-6, 1e-6 * max(1.0, abs(z))
-    rate_n = (np.asarray(model.clamp_values(n + hn, z), dtype=float)
-              - np.asarray(model.clamp_values(n - hn, z), dtype=float)) / (2 * hn)
-    rate_z = (np.asarray(model.clamp_values(n, z + hz), dtype=float)
-              - np.asarray(model.clamp_values(n, z - hz), dtype=float)) / (2 * hz)
-    return rate_n, rate_z
+def _clamp_work(loads_a: Loads, loads_b: Loads, dn: float, dz: float) -> float:
+    """The clamps' work from state A to state B, N·mm: the trapezoidal rule in (n, z),
+    ½(2π(M_A + M_B)·Δn + (T_A + T_B)·Δz), over the turned clamp's loads (Loads.torque,
+    N·mm, and tension, N: the energy's derivatives in n/2π and z, docs/outputs.md).
 
-
-def _clamp_work(model, n_a: float, z_a: float, g_a: np.ndarray, n_b: float, z_b: float,
-                g_b: np.ndarray) -> float:
-    """The clamps' work from state A to state B, N·mm: ½(p_A + p_B)·(Δn, Δz) with
-    p = (g_c·∂x_c/∂n, g_c·∂x_c/∂z), the generalised forces of the two loads.
-
-    Why not ½(g_c,A + g_c,B)·Δx_c: a clamp's torque reaches the rod as a couple of
-    large opposite forces on nodes a section apart, each moving on an arc about the
-    axis, and the trapezoidal rule along each node's chord is off by ~(R/d)·Δφ²/12 of
-    the torque's work (R the helix radius, d the couple's arm, Δφ the clamp's turn).
-    On the Kirchhoff rod's fig3 protocol the converged steps of 0.03–0.06 turn missed
-    the energy change by 6–35 % of the work, and 140 of its 160 failed tries were such
-    'jumps' off a branch they had not left; with the rule in (n, z) its steps grew to
-    the case's max_step (260 states instead of 473; the rod now caps them at 0.05 turn,
-    kirchhoff.rod_output.ROD_STEP_TURNS), and its steps' energy changes matched the work
-    to 8e-4 (median; 1.2e-2 at the 99th percentile, near M = 0). The FE rod's clamp faces
-    spread the couple over the section: 0.9 % (median) on the ci rod against 7e-4."""
-    c = np.asarray(model.clamped)  # clamp_values' order (blocks.clamped is sorted)
-    rn_a, rz_a = _clamp_rates(model, n_a, z_a)
-    rn_b, rz_b = _clamp_rates(model, n_b, z_b)
-    p_n = float(g_a[c] @ rn_a) + float(g_b[c] @ rn_b)
-    p_z = float(g_a[c] @ rz_a) + float(g_b[c] @ rz_b)
-    return 0.5 * (p_n * (n_b - n_a) + p_z * (z_b - z_a))
+    Why not ½(g_c,A + g_c,B)·Δx_c, the rule along each clamped dof's chord: a clamp's
+    torque reaches the rod as a couple of large opposite forces on nodes a section apart,
+    each moving on an arc about the axis, and along each chord the rule is off by
+    ~(R/d)·Δφ²/12 of the torque's work (R the helix radius, d the couple's arm, Δφ the
+    clamp's turn). On the Kirchhoff rod's fig3 protocol the converged steps of 0.03–0.06
+    turn missed the energy change by 6–35 % of that work, and 140 of its 160 failed
+    tries were such 'jumps' off a branch they had not left; with the rule in (n, z) its
+    steps grew to the case's max_step (260 states instead of 473; the rod now caps them
+    at 0.05 turn, kirchhoff.rod_output.ROD_STEP_TURNS), and its steps' energy changes
+    matched the work to 8e-4 (median; 1.2e-2 at the 99th percentile, near M = 0). The FE
+    rod's clamp faces spread the couple over the section: 0.9 % (median) on the ci rod
+    against 7e-4."""
+    return (math.pi * (loads_a.torque + loads_b.torque) * dn
+            + 0.5 * (loads_a.tension + loads_b.tension) * dz)

@@ -44,8 +44,7 @@ def test_a_passage_of_the_rod_through_itself_stops_the_solve(tmp_path, monkeypat
     natural = stage.StateWriter.linking
 
     def linking(self, x, n):
-        value = natural(self, x, n)
-        return value if not hasattr(self, "checked") else value + 2
+        return natural(self, x, n) + 2
 
     monkeypatch.setattr(stage.StateWriter, "linking", linking)
     assert main(["solve", str(case)]) == 1

@@ -406,7 +406,7 @@ def test_inextensible_limit():
 
 def test_the_jump_tests_work_is_the_clamps_in_n_and_z():
     """The path follower's energy-balance test (solver.step_control._jumped) takes the
-    clamps' work as the trapezoidal rule in (n, z) over the generalised forces. On a
+    clamps' work as the trapezoidal rule in (n, z) over the loads M and T. On a
     genuine unwinding step of 0.05 turn (3 coils at 12 elements per coil, z = 0.82 L,
     both ends Newton-converged) that matches the energy change to 0.7 % (the rule's
     O(h³) error; bound 2 %), and the step is not a jump. The rule along the clamped
@@ -425,7 +425,7 @@ def test_the_jump_tests_work_is_the_clamps_in_n_and_z():
     xb = _walk(rod, xa, (2.5, z), (2.45, z), 4)
     ga, gb = rod.gradient(xa), rod.gradient(xb)
     ea, eb = rod.energy(xa), rod.energy(xb)
-    work = _clamp_work(rod, 2.5, z, ga, 2.45, z, gb)
+    work = _clamp_work(rod.loads(xa, ga), rod.loads(xb, gb), 2.45 - 2.5, 0.0)
     assert abs((eb - ea) - work) < 0.02 * abs(eb - ea)
     c = rod.clamped
     chord = 0.5 * float((ga[c] + gb[c]) @ (xb[c] - xa[c]))
