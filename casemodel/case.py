@@ -33,6 +33,7 @@ __all__ = [
     "RodSpec",
     "SolverSpec",
     "case_hash",
+    "physics_hash",
     "load_case",
     "case_from_dict",
     "case_to_dict",
@@ -590,6 +591,23 @@ def case_hash(case: Case) -> str:
     import json
 
     blob = json.dumps(case_to_dict(case), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def physics_hash(case: Case) -> str:
+    """SHA-256 of the case's physics keys (defaults filled; the keys ``resume_rows``
+    calls "physics"), stable across key order: what a sweep knows a variant by. A change
+    of a run-only key (threads, output, step control) leaves it, so that a sweep file
+    given another run setting, or a newer helixfem with a new run-only key, continues
+    its variants instead of removing their results and running them again."""
+    import json
+
+    data = case_to_dict(case)
+    for table, cls in _TABLE_CLASSES.items():
+        for f in dataclasses.fields(cls):
+            if f.metadata["run_only"]:
+                data[table].pop(f.name, None)
+    blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()
 
 

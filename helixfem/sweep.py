@@ -39,7 +39,7 @@ from pathlib import Path
 from casemodel.case import CaseError
 from helixfem.lock import case_lock
 from helixfem.sweep_spec import STAGES, TRAJECTORY_KEYS, Sweep, Variant, load_sweep
-from helixfem.sweep_task import marker_status, run_variant, write_case_toml
+from helixfem.sweep_task import adopt_marker, marker_status, run_variant, write_case_toml
 
 __all__ = ["plan_sweep", "run_sweep", "sweep_rows", "write_sweep_outputs"]
 
@@ -59,6 +59,12 @@ def plan_sweep(sweep: Sweep, say: Say = print) -> tuple[list[dict], dict[str, di
     for v in sweep.variants:
         cdir = sweep.output / v.name
         status, marker = marker_status(cdir, v.hash, sweep.stages)
+        if marker is not None and status in ("finished", "partial") \
+                and marker.get("case_hash") != v.hash:
+            # a marker of the same physics under the old whole-case hash takes the new one
+            # before case.toml is rewritten below, so that it still matches after that
+            with case_lock(cdir, "sweep"):
+                marker = adopt_marker(cdir, marker, v.hash)
         if status == "finished":
             finished[v.name] = _resummarised(cdir, v, marker, say)
             continue

@@ -37,7 +37,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from casemodel.case import _TABLE_CLASSES, Case, CaseError, case_from_dict, case_hash
+from casemodel.case import _TABLE_CLASSES, Case, CaseError, case_from_dict, physics_hash
 
 __all__ = [
     "STAGES",
@@ -390,5 +390,5 @@ def _build_variant(base_raw: dict, fixed: dict, combo: dict, name: str, src: str
             coils, traj["n_over_n0"], traj["z_start"], traj["z_end"],
             traj.get("n_via_over_n0"))
     case = case_from_dict(raw, where)
-    return Variant(name=name, values=dict(combo), case=case, hash=case_hash(case),
+    return Variant(name=name, values=dict(combo), case=case, hash=physics_hash(case),
                    trajectory=traj or None)

@@ -7,8 +7,11 @@ CASE/sweep.log and, after every stage that finishes, the marker CASE/sweep.json:
 
     {"case_hash": "...", "stages": ["kirchhoff", ...], "summary": {...}, "seconds": {...}}
 
-A variant is finished when its marker holds the hash of its current case and every stage
-the sweep asks for; ``marker_status`` tells the client which variants to skip.
+A variant is finished when its marker holds the hash of its current case's physics keys
+(``casemodel.case.physics_hash``) and every stage the sweep asks for; ``marker_status``
+tells the client which variants to skip. A change of a run-only key (threads, output,
+step control) keeps a variant's results: a finished one stays finished, and a partial
+one continues (the solve resumes, and records the change).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from helixfem.lock import case_lock
 
 __all__ = [
     "MARKER",
+    "adopt_marker",
     "marker_status",
     "read_marker",
     "run_variant",
@@ -57,25 +61,48 @@ def read_marker(case_dir: Path) -> dict | None:
 
 
 def marker_status(case_dir: Path, case_hash: str, stages) -> tuple[str, dict | None]:
-    """'finished' (marker with this hash and all ``stages``), 'partial' (this hash, some
-    stages missing), 'changed' (a marker or case.toml of another case), or 'new'."""
+    """'finished' (marker with this physics hash and all ``stages``), 'partial' (this
+    hash, some stages missing), 'changed' (a marker or case.toml of other physics), or
+    'new'."""
     case_dir = Path(case_dir)
     marker = read_marker(case_dir)
     if marker is not None:
-        if marker.get("case_hash") != case_hash:
+        # a marker from before the sweeps knew variants by their physics keys holds the
+        # hash of the whole case it was written for: it counts when that case is the
+        # variant's case.toml and has these physics (not when case.toml was rewritten
+        # for a changed case whose old results are still to be removed)
+        if marker.get("case_hash") != case_hash and not _same_physics(
+                case_dir, case_hash, written_for=marker.get("case_hash")):
             return "changed", marker
         done = set(marker.get("stages", []))
         return ("finished" if set(stages) <= done else "partial"), marker
     if (case_dir / "case.toml").exists():
-        from casemodel.case import CaseError, load_case
-        from casemodel.case import case_hash as _hash
-
-        try:
-            same = _hash(load_case(case_dir)) == case_hash
-        except CaseError:
-            same = False
-        return ("partial" if same else "changed"), None
+        return ("partial" if _same_physics(case_dir, case_hash) else "changed"), None
     return "new", None
+
+
+def adopt_marker(case_dir: Path, marker: dict, case_hash: str) -> dict:
+    """The marker of ``case_dir`` rewritten with ``case_hash`` (a variant's physics hash,
+    which ``marker_status`` found it to match through case.toml); returns it."""
+    marker = {**marker, "case_hash": case_hash}
+    _write_marker(Path(case_dir), marker)
+    return marker
+
+
+def _same_physics(case_dir: Path, physics: str, written_for: str | None = None) -> bool:
+    """Does case_dir/case.toml hold a case with these physics keys (physics_hash), and,
+    with ``written_for``, is it the case of that whole-case hash (case_hash)?"""
+    from casemodel.case import CaseError, case_hash, load_case, physics_hash
+
+    if not (case_dir / "case.toml").exists():
+        return False
+    try:
+        case = load_case(case_dir)
+    except CaseError:
+        return False
+    if written_for is not None and case_hash(case) != written_for:
+        return False
+    return physics_hash(case) == physics
 
 
 def _write_marker(case_dir: Path, data: dict) -> None:

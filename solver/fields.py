@@ -10,6 +10,8 @@ Per cell: the reference-volume average over the element's quadrature points of
 Per node: the same three averaged over the cells that share the node, weighted by cell
 volume (a smooth field for plotting, not a superconvergent recovery), and the nodal
 displacement u, mm. Plain numpy arrays keyed by name; the writer decides the format.
+The cell fields come from the compiled ``solver.stress_kernel`` for a model with the
+'numba' kernel (0.13 s → ~0.01 s a frame on the default mesh), else from numpy.
 """
 
 from __future__ import annotations
@@ -38,6 +40,27 @@ def stress_measures(F: np.ndarray, J: np.ndarray, ph: np.ndarray, mu: float):
 def element_fields(rod, x: np.ndarray) -> dict:
     """{'point': {...}, 'cell': {...}} fields of ``solver.hyperelastic.FERod`` at dofs x."""
     a = rod.assembly
+    if getattr(rod, "kernel", "numpy") == "numba":
+        from solver.stress_kernel import cell_fields
+
+        cell = cell_fields(rod, x)
+    else:
+        cell = _cell_fields_numpy(rod, x)
+    vol = a.dV.sum(axis=1)
+    cells = a.cells
+    weight = np.bincount(cells.ravel(), weights=np.repeat(vol, cells.shape[1]),
+                         minlength=a.n_nodes)
+    point = {"displacement": np.asarray(x).reshape(-1, 3).copy()}
+    for name, values in cell.items():
+        w = np.repeat(values * vol, cells.shape[1])
+        point[name] = np.bincount(cells.ravel(), weights=w, minlength=a.n_nodes) / weight
+    return {"point": point, "cell": cell}
+
+
+def _cell_fields_numpy(rod, x: np.ndarray) -> dict:
+    """The cell fields in numpy, in chunks of elements (the reference of
+    solver.stress_kernel.cell_fields)."""
+    a = rod.assembly
     ue = a.gather(x)
     cell = {k: np.empty(a.n_elements) for k in ("J", "pressure", "von_mises")}
     for sl in a.chunks():
@@ -53,12 +76,4 @@ def element_fields(rod, x: np.ndarray) -> dict:
         cell["J"][sl] = (J * dV).sum(axis=1) / vol
         cell["pressure"][sl] = (p * dV).sum(axis=1) / vol
         cell["von_mises"][sl] = (vm * dV).sum(axis=1) / vol
-    vol = a.dV.sum(axis=1)
-    cells = a.cells
-    weight = np.bincount(cells.ravel(), weights=np.repeat(vol, cells.shape[1]),
-                         minlength=a.n_nodes)
-    point = {"displacement": np.asarray(x).reshape(-1, 3).copy()}
-    for name, values in cell.items():
-        w = np.repeat(values * vol, cells.shape[1])
-        point[name] = np.bincount(cells.ravel(), weights=w, minlength=a.n_nodes) / weight
-    return {"point": point, "cell": cell}
+    return cell

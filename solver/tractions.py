@@ -43,9 +43,10 @@ ci rod: ℓ = one coil 2e-4 in T, L/2 8e-5; the moment's part hardly depends on 
 s is interpolated from the nodal arclength by the shape functions (linear in the axial
 parent coordinate of each element).
 
-Cost: P at every volume quadrature point (both bands cover the rod), about one energy
-evaluation per state, in chunks of elements (the face data and band weights are built
-once per mesh and cached on the model).
+Cost: P at every volume quadrature point (both bands cover the rod) once per state: with
+the compiled kernel (``solver.stress_kernel``, a model with kernel 'numba') ~0.01 s on
+the default mesh, with numpy (in chunks of elements) 0.23 s. The face data and band
+weights are built once per mesh and cached on the model.
 """
 
 from __future__ import annotations
@@ -148,6 +149,11 @@ def band_loads(fe_model, band: ClampBand, x: np.ndarray) -> tuple[float, float]:
     """(M_w, T_w): moment about the z axis (N·mm) and axial force (N) that the clamp of
     ``band`` exerts on the rod, from the stress at dofs x (mm), module docstring."""
     x = np.asarray(x, dtype=float)
+    if getattr(fe_model, "kernel", "numpy") == "numba":
+        from solver.stress_kernel import band_element_loads
+
+        torque_e, tension_e = band_element_loads(fe_model, band, x)
+        return float(torque_e.sum()), float(tension_e.sum())
     a = fe_model.assembly
     torque = tension = 0.0
     for start in range(0, band.elements.size, a.chunk):

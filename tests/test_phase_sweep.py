@@ -45,9 +45,9 @@ def test_the_repositorys_horizontal_sweeps_load():
 
     fe = load_sweep(CASES / "sweeps" / "phase-horizontal-fe.toml")
     assert fe.stages == ("mesh", "solve", "kirchhoff", "post")
-    # the heights below the Fig. 2 cases first
-    assert [pp.horizontal_height(v.case) for v in fe.variants] == [0.75, 0.65, 0.55, 0.82,
-                                                                   0.88, 0.93]
+    # the heights the Fig. 2 cases do not cover first, 0.55 (below a passage) last
+    assert [pp.horizontal_height(v.case) for v in fe.variants] == [0.75, 0.65, 0.82, 0.88,
+                                                                   0.93, 0.55]
     assert {v.case.mesh.elements_per_coil for v in fe.variants} == {24}  # the default mesh
     assert {v.case.solver.threads for v in fe.variants} == {1}  # one core per dask worker
     rod = load_sweep(CASES / "sweeps" / "phase-horizontal-rod.toml")
@@ -209,9 +209,10 @@ SWEEPS = {
     # from n/n0 = 0.44 to 0.06, so it is mixed at 0.3 when z starts to rise
     "v.toml": 'stages = ["kirchhoff"]\n[set]\n' + ROD + '"trajectory.z_start" = 0.82\n'
               '"trajectory.z_end" = 0.99\n[vary]\n"trajectory.n_over_n0" = [0.3]\n',
-    # one horizontal trajectory in 3D FE (the ci solve: ~100 s alone on this machine)
+    # the same two horizontal trajectories in 3D FE, one on each worker (the ci solve:
+    # ~100 s alone on this machine at 0.82, ~150 s at 0.9, where it snaps three times)
     "fe.toml": 'stages = ["mesh", "solve", "kirchhoff"]\n[set]\n' + ROD
-               + '[vary]\n"protocol.z_over_L" = [0.82]\n',
+               + '[vary]\n"protocol.z_over_L" = [0.82, 0.9]\n',
 }
 # Biphasic points against phase_diagram.csv: the table's row at the trajectory's own
 # height (kirchhoff.biphasic adds the protocol's heights to its grid) is the tie line
@@ -282,10 +283,17 @@ def test_the_points_land_in_the_figures_table(phase_run):
             float(row["n_over_n0_upper"]), abs=BIPHASIC_TOL)
         assert float(r["absorption_biphasic"]) == pytest.approx(
             float(row["n_over_n0_lower"]), abs=BIPHASIC_TOL)
-    fe = table[0.82]
-    assert math.isfinite(float(fe["injection_fe"])) and math.isfinite(float(fe["absorption_fe"]))
-    assert math.isnan(float(table[0.9]["injection_fe"] or "nan"))
-    assert int(fe["contact_states_fe"]) >= 0 and int(fe["contact_states_rod"]) >= 0
+    fe_rows = {round(float(x["protocol.z_over_L"]), 6): x
+               for x in read_csv(runs / "fe" / "sweep.csv")}
+    for z, r in table.items():
+        # the FE points at both heights: the sweep's own summary of each FE variant, the
+        # finite rod's order against the infinite one, as for the rod model
+        assert fe_rows[z]["status"] == "ok"
+        for ev in ("injection", "absorption"):
+            fe = float(r[f"{ev}_fe"])
+            assert fe == pytest.approx(float(fe_rows[z][f"fe_{ev}_n_over_n0"]), rel=1e-7)
+            assert (fe < float(r[f"{ev}_biphasic"])) == (ev == "injection")
+        assert int(r["contact_states_fe"]) >= 0 and int(r["contact_states_rod"]) >= 0
 
 
 def test_the_vertical_end_point_is_in_the_sweep_rows(phase_run):

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from casemodel.case import CaseError, case_from_dict, case_hash
+from casemodel.case import CaseError, case_from_dict, case_hash, physics_hash
 from casemodel.case_toml import case_toml_text
 from helixfem.sweep_spec import expand_values, load_sweep, sweep_from_dict, variant_name
 from helixfem.sweep_summary import (
@@ -150,7 +150,7 @@ def test_case_toml_reproduces_the_case(base_dir):
     for v in s.variants:
         text = case_toml_text(v.case, "header\nline two")
         again = case_from_dict(tomllib.loads(text))
-        assert again == v.case and case_hash(again) == v.hash
+        assert again == v.case and physics_hash(again) == v.hash
         # every key is written, defaults included, so a change of default cannot change it
         assert "bulk_ratio" in text and "linear_solver" in text
 
@@ -259,7 +259,7 @@ def test_ci_sweep_on_a_local_cluster(ci_sweep):
         # the variant directory alone reproduces the variant
         from casemodel.case import load_case
 
-        assert case_hash(load_case(cdir)) == v.hash
+        assert physics_hash(load_case(cdir)) == v.hash
         marker = json.loads((cdir / "sweep.json").read_text())
         assert marker["case_hash"] == v.hash and marker["stages"] == ["kirchhoff"]
         assert (cdir / "results" / "biphasic.csv").exists()
@@ -333,3 +333,63 @@ def test_a_changed_base_case_is_rerun(ci_sweep, tmp_path):
     for v in sweep.variants:
         assert load_case(sweep.output / v.name).material.bulk_ratio == 3000.0
         assert marker_status(sweep.output / v.name, v.hash, ["kirchhoff"])[0] == "changed"
+
+
+def test_a_run_only_change_keeps_the_variants_results(ci_sweep, tmp_path):
+    # threads, output and step-control keys change how a run proceeds, not what it finds:
+    # a finished variant stays finished (no result removed), also under a marker written
+    # with the whole case's hash (the sweeps before physics_hash)
+    from helixfem.sweep import plan_sweep
+
+    sweep_file, _, _ = ci_sweep
+    root = tmp_path / "copy"
+    shutil.copytree(sweep_file.parents[1], root)
+    base = root / "ci" / "case.toml"
+    text = base.read_text()
+    assert "[solver]\n" in text and "[output]" not in text
+    base.write_text(text.replace("[solver]\n", "[solver]\nthreads = 1\n")
+                    + "\n[output]\nvtu_every = 7\n")
+    sweep = load_sweep(root / "sweeps" / "ci.toml")
+    for v in sweep.variants:
+        marker_file = sweep.output / v.name / "sweep.json"
+        marker = json.loads(marker_file.read_text())
+        marker["case_hash"] = case_hash(load_case_of(sweep.output / v.name))
+        marker_file.write_text(json.dumps(marker))
+    said: list[str] = []
+    tasks, finished = plan_sweep(sweep, said.append)
+    assert not tasks and sorted(finished) == sorted(v.name for v in sweep.variants)
+    assert not any("case changed" in s for s in said)
+    # the markers took the physics hash, so they match after case.toml is rewritten
+    for v in sweep.variants:
+        assert json.loads((sweep.output / v.name / "sweep.json").read_text())[
+            "case_hash"] == v.hash
+    assert all((sweep.output / v.name / "results" / "biphasic.csv").exists()
+               for v in sweep.variants)
+    # a partial variant under an old-style marker continues, also when planned again
+    # after its case.toml was rewritten with the new run-only values
+    v = sweep.variants[0]
+    marker_file = sweep.output / v.name / "sweep.json"
+    marker = json.loads(marker_file.read_text())
+    marker.update(stages=[], case_hash=case_hash(load_case_of(sweep.output / v.name)))
+    marker_file.write_text(json.dumps(marker))
+    for _ in range(2):
+        said.clear()
+        tasks, _ = plan_sweep(sweep, said.append)
+        assert [t["name"] for t in tasks] == [v.name] and not tasks[0]["fresh"]
+        assert not any("case changed" in s for s in said)
+    assert load_case_of(sweep.output / v.name).solver.threads == 1
+    # a physics key is another case, a run-only one is not
+    import dataclasses
+
+    case = sweep.variants[0].case
+    stiffer = dataclasses.replace(case, material=dataclasses.replace(case.material,
+                                                                     bulk_ratio=3000.0))
+    assert physics_hash(stiffer) != physics_hash(case)
+    more = dataclasses.replace(case, solver=dataclasses.replace(case.solver, threads=2))
+    assert physics_hash(more) == physics_hash(case) and case_hash(more) != case_hash(case)
+
+
+def load_case_of(cdir):
+    from casemodel.case import load_case
+
+    return load_case(cdir)

@@ -160,3 +160,31 @@ def test_traction_approaches_the_reactions_under_refinement_on_a_helix():
         assert fine[1] < 0.8 * coarse[1]
     # the pointwise face integral converges too, slowly, and is far worse
     assert face[0] > face[1] > face[2] > 10 * diffs[2][0]
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_the_compiled_stress_equals_numpys_on_a_bent_and_twisted_helix(order):
+    # solver.stress_kernel against the numpy reference (a 'numpy' model) at a state far
+    # from homogeneous: a helix with every node moved by a smooth field of 5 % strain.
+    # The band loads are sums of element terms that cancel to ~1e-5 of their size (the
+    # torque is a couple of opposite forces), so the two summation orders agree to
+    # ~1e-16 / 1e-5: bound 1e-9 of the load; the fields are pointwise, bound 1e-9 of
+    # their largest value.
+    case, rod_mesh, model = _model({"coils": 1.0},
+                                   {**COARSE, "elements_per_coil": 8, "order": order})
+    p = rod_mesh.points
+    x = 0.05 * np.stack([np.sin(p[:, 2]) * p[:, 1], np.cos(p[:, 0]) * p[:, 2],
+                         np.sin(p[:, 1] + p[:, 0])], axis=1).ravel()
+    assert model.kernel == "numba"
+    compiled = clamp_traction_loads(model, x)
+    fields = model.fields(x)
+    reference = FERod(rod_mesh, case.geometry, case.material, kernel="numpy")
+    expected = clamp_traction_loads(reference, x)
+    expected_fields = reference.fields(x)
+    for key, value in expected.items():
+        assert compiled[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    for where in ("cell", "point"):
+        for key, value in expected_fields[where].items():
+            scale = float(np.abs(value).max())
+            assert np.abs(fields[where][key] - value).max() <= 1e-9 * scale, (where, key)
+    assert abs(expected["torque_traction"]) > 1e-6  # a load, not zero against zero
