@@ -135,6 +135,9 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
                           on_write=session.running)
     seed = snap_seed(case, rod_mesh, bar)
     try:
+        if resumed.start is not None:
+            # the checkpoint's own state, before a resumed snap or step spends anything
+            writer.check_start(resumed.start)
         result = follow_path(model, waypoints, controls_from_case(case), on_step=writer,
                              start=resumed.start,
                              linear_solver=DirectSolver(case.solver.linear_solver,
@@ -295,8 +298,8 @@ class StateWriter:
         self.saved = (start.step if start is not None else None, 0, 0, 0)
         # the linking number of the natural state (the undeformed mesh, the clamp not
         # turned), which every state of the path keeps unless the rod passed through
-        # itself; checked at the first state of each solve (a resumed one's too) and at
-        # every event (~1 s each on the default mesh)
+        # itself; checked at the first state of each solve, at a resumed solve's start
+        # (the checkpoint's state) and at every event (~1 s each on the default mesh)
         from postprocess.passages import Ribbon
 
         natural = model.positions(np.zeros(model.n_dofs))
@@ -313,16 +316,26 @@ class StateWriter:
         self.write(record)
         if record.event or not self.checked:
             self.checked = True
-            linking = self.linking(record.x, record.n)
-            if linking != self.natural_linking:
-                where = (f"in the {record.event} at n = {record.n:.6g}" if record.event
-                         else f"before this solve's first state, at n = {record.n:.6g}")
-                raise SelfPassage(
-                    f"the rod passed through itself {where} (step {record.step}): the "
-                    f"linking number of its centre line and a surface line is {linking}, "
-                    f"{self.natural_linking} in the natural state. The solver has no "
-                    f"contact, so the path beyond is not the rod's; the states up to "
-                    f"this one are kept")
+            where = (f"in the {record.event} at n = {record.n:.6g}" if record.event
+                     else f"before this solve's first state, at n = {record.n:.6g}")
+            self._check(record, where, "the states up to this one are kept")
+
+    def check_start(self, start: StepRecord) -> None:
+        """The linking check at a resumed solve's start, the checkpoint's state: a run
+        resumed past a passage (or inside a snap after one) stops before it spends a
+        descent on states that are not the rod's."""
+        self.checked = True
+        self._check(start, f"before the checkpoint's state, at n = {start.n:.6g}",
+                    "the states up to it are kept; nothing was added")
+
+    def _check(self, record: StepRecord, where: str, kept: str) -> None:
+        linking = self.linking(record.x, record.n)
+        if linking != self.natural_linking:
+            raise SelfPassage(
+                f"the rod passed through itself {where} (step {record.step}): the "
+                f"linking number of its centre line and a surface line is {linking}, "
+                f"{self.natural_linking} in the natural state. The solver has no "
+                f"contact, so the path beyond is not the rod's; {kept}")
 
     def write(self, record: StepRecord) -> None:
         from solver.records import record_to_arrays

@@ -53,3 +53,40 @@ def test_a_passage_of_the_rod_through_itself_stops_the_solve(tmp_path, monkeypat
     assert "Traceback" not in out + err
     rows = (case / "results" / "history.csv").read_text().strip().splitlines()
     assert len(rows) == 2  # the header and the state the check was made at
+
+
+def test_a_resume_past_a_passage_stops_before_it_steps(tmp_path, monkeypatch, capsys):
+    """A run whose checkpoint is beyond a passage (a run of a helixfem before the check,
+    or one stopped inside the snap after it) stops at the resume's start, before the
+    path follower takes a step or a snap's descent: exit 1, one message, nothing added."""
+    import helixfem.solve_stage as stage
+
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text(
+        "[geometry]\ncoils = 3.0\n[mesh]\ncore_divisions = 1\nring_divisions = 1\n"
+        "elements_per_coil = 12\n[protocol]\npath = [[3.0, 0.3]]\n"
+        "[solver]\nstability = false\n")
+    step = stage.StateWriter.__call__
+    calls = []
+
+    def interrupted(self, record):  # Ctrl-C after the third converged state
+        step(self, record)
+        calls.append(record.step)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(stage.StateWriter, "__call__", interrupted)
+    assert main(["solve", str(case)]) == 130
+    history = case / "results" / "history.csv"
+    before = history.read_text()
+    monkeypatch.setattr(stage.StateWriter, "__call__", step)
+    natural = stage.StateWriter.linking
+    monkeypatch.setattr(stage.StateWriter, "linking",
+                        lambda self, x, n: natural(self, x, n) + 2)
+    capsys.readouterr()
+    assert main(["solve", str(case), "--resume"]) == 1
+    out, err = capsys.readouterr()
+    assert out.count("the rod passed through itself before the checkpoint's state") == 1
+    assert "nothing was added" in out and "Traceback" not in out + err
+    assert history.read_text() == before  # no state added
