@@ -41,10 +41,29 @@ class Factor:
 
 def pardiso_available() -> bool:
     try:
-        import pypardiso  # noqa: F401
+        _import_pypardiso()
     except Exception:  # an MKL that fails to load is as good as absent
         return False
     return True
+
+
+def _import_pypardiso():
+    """pypardiso, imported with PYPARDISO_MKL_RT pointing at the environment's own
+    libmkl_rt when there is one (its lib folder, listed without recursion): the import
+    makes a module-level solver, which otherwise searches sys.prefix recursively for the
+    library (measured: 0.2–0.4 s of a process's start, 1.8 s of CPU under a profiler)."""
+    import glob
+    import os
+    import sys
+
+    if "PYPARDISO_MKL_RT" not in os.environ:
+        found = sorted(glob.glob(f"{sys.prefix}/lib/libmkl_rt.so*")
+                       + glob.glob(f"{sys.prefix}/lib/libmkl_rt*.dylib"), key=len)
+        if found:
+            os.environ["PYPARDISO_MKL_RT"] = found[0]
+    import pypardiso
+
+    return pypardiso
 
 
 def resolve_method(method: str) -> str:
@@ -158,8 +177,7 @@ def _superlu(a: sp.csr_matrix) -> Factor:
 
 
 def _pardiso_nonsymmetric(a: sp.csr_matrix) -> Factor:
-    import pypardiso
-
+    pypardiso = _import_pypardiso()
     _point_pypardiso_at_mkl(pypardiso)
     solver = pypardiso.PyPardisoSolver()
     solver.set_matrix_type(11)  # real nonsymmetric: safe for indefinite tangents too
@@ -310,8 +328,7 @@ class PardisoLDLT:
     PATTERNS = 2  # H_ff and the bordered matrix of a constrained minimum
 
     def __init__(self, slots: int = 3):
-        import pypardiso
-
+        pypardiso = _import_pypardiso()
         _point_pypardiso_at_mkl(pypardiso)
         self._pypardiso = pypardiso
         self.slots = slots
