@@ -264,6 +264,13 @@ class Protocol:
         0.0, "largest step on the segments at constant n (the stretch); 0: max_step",
         check=_nonneg, allowed=">= 0 (0: max_step)",
         run_only=f"max_step on the stretch: {_SAMPLED}")
+    start_from: str = _key(
+        "", "a case directory whose FE run of the same physics shares the start of this "
+        "path (relative to this case's directory): the solve takes that run's states up "
+        "to the last one with a frame on the shared path instead of solving them again "
+        "(helixfem.branch); '': none",
+        run_only="where the states on the shared path come from: they are the "
+        "same equilibria, solved by the same solver")
 
     def waypoints(self, geometry: Geometry) -> list[tuple[float, float]]:
         """All vertices of the path as (n, z/L), starting with the natural state."""

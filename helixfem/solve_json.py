@@ -31,6 +31,9 @@ class SolveReport:
     time: dict = field(default_factory=dict)  # solver.profile buckets
     # the run-only keys changed since the session before: {"table.key": [old, new]}
     case_changes: dict = field(default_factory=dict)
+    # the states taken from another run ([protocol] start_from, helixfem.branch):
+    # {"case": its directory, "step", "rows", "frames"}; empty when none were
+    started_from: dict = field(default_factory=dict)
 
 
 def solve_sessions(path: Path) -> list[dict]:
@@ -79,6 +82,7 @@ def write_solve_json(results: Path, report: SolveReport, profile: Profile,
         events=[e for s in sessions for e in s.get("events", [])],
         wall_time=sum(float(s.get("wall_time", 0.0)) for s in sessions),
         resumed_from=sessions[0].get("resumed_from"),
+        started_from=sessions[0].get("started_from", {}),
         time=merged(s.get("time") for s in sessions),
         sessions=sessions,
     )

@@ -115,6 +115,18 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
         raise write_error(exc, f"{saved}: free space or fix the disk, then run again") \
             from None
     model = fe_rod(case, rod_mesh)
+    taken = None
+    if start is None and case.protocol.start_from:
+        from helixfem.branch import start_from_run
+
+        try:
+            taken = start_from_run(cdir, case, model, say)
+        except OSError as exc:
+            raise write_error(exc, "nothing was solved: free space or fix the disk, then "
+                              "run again with --overwrite") from None
+        if taken is not None:  # the shared states are in results/ now: continue from them
+            resuming = True
+            start = check_resume(cdir, case, say)
     profile = Profile()
     profile_evaluations(model, profile)
     frames = FrameWriter(cdir.results, rod_mesh, model)
@@ -123,6 +135,8 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
         session = Session(cdir.results, profile, resumed.earlier,
                           resumed.start.step if resumed.start is not None else None)
         session.report.case_changes = {c.name: [c.old, c.new] for c in resumed.changes}
+        if taken is not None:
+            session.report.started_from = taken
         writer = StateWriter(case, cdir, model, rod_mesh, frames,
                              HistoryFile(cdir.history, append=resuming), resumed.kept,
                              session, say, resumed.start)
@@ -151,7 +165,8 @@ def solve_case(case: Case, cdir: CaseDir, resume: bool = False, overwrite: bool 
     except (PathError, SelfPassage) as exc:
         bar.close()
         session.write(str(exc))
-        say(f"solve: stopped: {exc}; {session.report.steps} converged steps kept in "
+        # every state of the history, a resumed run's earlier ones too
+        say(f"solve: stopped: {exc}; {writer.rows} converged states kept in "
             f"{cdir.history}")
         return 1
     except OSError as exc:

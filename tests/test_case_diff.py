@@ -18,7 +18,8 @@ from casemodel.case_diff import case_changes, format_changes
 #: A change here is a decision about what --resume accepts (docs: the case file page).
 RUN_ONLY = {
     "protocol.initial_step", "protocol.min_step", "protocol.max_step",
-    "protocol.stretch_max_step", "solver.max_iterations", "solver.linear_solver",
+    "protocol.stretch_max_step", "protocol.start_from", "solver.max_iterations",
+    "solver.linear_solver",
     "solver.threads", "solver.snap_iterations", "output.vtu_every",
     "output.checkpoint_every",
 }

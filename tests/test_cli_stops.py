@@ -1,6 +1,8 @@
 """The command line when a model's path follower has to stop: exit status 1, one message
 naming the state, no traceback (README.md, exit status)."""
 
+import pytest
+
 import kirchhoff.rod
 from helixfem.cli import main
 from solver.path import PathError, PathResult
@@ -90,3 +92,30 @@ def test_a_resume_past_a_passage_stops_before_it_steps(tmp_path, monkeypatch, ca
     assert out.count("the rod passed through itself before the checkpoint's state") == 1
     assert "nothing was added" in out and "Traceback" not in out + err
     assert history.read_text() == before  # no state added
+
+
+@pytest.mark.parametrize("source, says", [
+    ("nowhere", "no case.toml"),
+    ("other", "other physics"),
+    ("unsolved", "no history.csv and solution.pvd"),
+])
+def test_a_start_from_that_cannot_be_used_is_exit_2(tmp_path, capsys, source, says):
+    """[protocol] start_from names a case directory whose FE run shares this path: a
+    folder without a case, a case of other physics, or one not solved yet is bad input,
+    one message naming the key, exit 2, before anything is solved."""
+    body = ("[geometry]\ncoils = 3.0\n[mesh]\ncore_divisions = 1\nring_divisions = 1\n"
+            "elements_per_coil = 12\n")
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "case.toml").write_text(body + "[material]\nbulk_ratio = 500.0\n")
+    (tmp_path / "unsolved").mkdir()
+    (tmp_path / "unsolved" / "case.toml").write_text(body)
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text(
+        body + f'[protocol]\npath = [[3.0, 0.82], [0.9, 0.82], [0.9, 0.99]]\n'
+        f'start_from = "../{source}"\n')
+    assert main(["solve", str(case)]) == 2
+    out, err = capsys.readouterr()
+    assert "[protocol] start_from" in err and says in err, err
+    assert "Traceback" not in out + err
+    assert not (case / "results" / "history.csv").exists()

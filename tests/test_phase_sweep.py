@@ -56,6 +56,28 @@ def test_the_repositorys_horizontal_sweeps_load():
     assert rod.stages == ("kirchhoff",)
 
 
+def test_the_fe_verticals_start_from_the_horizontal_fe_run():
+    # each vertical FE variant shares the 0.82 horizontal variant's path down to its n,
+    # so its solve takes that run's states (helixfem.branch)
+    from helixfem.branch import shared_path
+    from helixfem.sweep_spec import load_sweep
+    from solver.path_controls import waypoints_from_case
+
+    sweep = load_sweep(CASES / "sweeps" / "phase-horizontal-fe.toml")
+    horizontal = {pp.horizontal_height(v.case): v for v in sweep.variants}[0.82]
+    vertical = load_sweep(CASES / "sweeps" / "phase-vertical-fe.toml")
+    assert len(vertical.variants) == 4
+    for v in vertical.variants:
+        source = (vertical.output / v.name / v.case.protocol.start_from).resolve()
+        assert source == (sweep.output / horizontal.name).resolve()
+        n0, length = v.case.geometry.coils, v.case.geometry.length
+        scale = np.array([n0, length])
+        leg, shared = shared_path(np.asarray(waypoints_from_case(v.case)) / scale,
+                                  np.asarray(waypoints_from_case(horizontal.case)) / scale)
+        n_t = v.trajectory["n_over_n0"]
+        assert leg == 1 and shared == pytest.approx(1.0 - n_t, abs=1e-12)
+
+
 def rod_table(case, gaps=None):
     """A rod.csv-like table: the stretch at n0, then the unwinding at z with (+) rows, a
     bifurcation into the mixed state at n = 1.3 (M −0.12 → −0.05, 0.015 N·mm released),
