@@ -129,11 +129,23 @@ def start_from_run(cdir: CaseDir, case: Case, model, say: Say) -> dict | None:
                         f"({x.size} dofs, the mesh has {model.n_dofs})",
                         "protocol.start_from")
     g = np.asarray(model.gradient(x), dtype=float)
+    energy, loads = float(model.energy(x)), model.loads(x, g)
+    # the state on this case's mesh is the source's own only if the two meshes number
+    # their nodes alike: its energy and torque say so (to round-off when they do)
+    recorded = float(history["energy"][last]), float(history["torque"][last])
+    if not (math.isclose(energy, recorded[0], rel_tol=1e-8)
+            and math.isclose(loads.torque, recorded[1], rel_tol=1e-6, abs_tol=1e-12)):
+        raise CaseError(f"{key}: state {k} of '{source_dir}' read on this case's mesh has "
+                        f"the energy {energy:.10g} N·mm and the torque {loads.torque:.10g} "
+                        f"N·mm, where that run recorded {recorded[0]:.10g} and "
+                        f"{recorded[1]:.10g}: the two meshes differ (copy that run's mesh/ "
+                        "folder into this case, or solve from the start)",
+                        "protocol.start_from")
     step_size = float(np.linalg.norm(nz[last] - nz[last - 1])) if last > 0 else math.nan
     start = StepRecord(
         step=k, stage=int(stage[last]), n=float(history["n"][last]),
-        z=float(history["z"][last]), x=x, energy=float(model.energy(x)),
-        loads=model.loads(x, g), iterations=int(history["iterations"][last]),
+        z=float(history["z"][last]), x=x, energy=energy,
+        loads=loads, iterations=int(history["iterations"][last]),
         min_eigenvalue=float(history["min_eigenvalue"][last]), arc=float(arc[last]),
         step_size=step_size,
         next_step=step_size if math.isfinite(step_size) and step_size > 0
