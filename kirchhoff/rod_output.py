@@ -38,7 +38,7 @@ from solver.output import (
     event_cells,
     write_pvd,
 )
-from solver.path import PathError, controls_from_case, follow_path, waypoints_from_case
+from solver.path import controls_from_case, follow_path, waypoints_from_case
 from solver.path_controls import PathControls
 
 __all__ = ["ROD_COLUMNS", "rod_state_label", "write_rod_results", "polyline_vtp"]
@@ -133,6 +133,9 @@ def _handedness_at(rod: KirchhoffRod, chirality) -> np.ndarray:
 #: 0.12 turn on the ci rod, and its mean plateau over ~10 mixed states moved by 7 %.
 ROD_STEP_TURNS = 0.05
 
+#: the rod's frame list (rod.pvd) is rewritten every this many frames, and at the end
+PVD_EVERY = 50
+
 
 def resolved_steps(controls: PathControls, waypoints) -> PathControls:
     """``controls`` with every segment along which n changes capped at ROD_STEP_TURNS
@@ -210,7 +213,11 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
             # (the rename took 4 ms a frame on the loaded machine)
             (results / name).write_text(text, encoding="utf-8")
             frames.append((float(rec.step), name))
-            write_pvd(pvd_path, frames, durable=False)
+            # the list every PVD_EVERY frames and at the end (finally, below), not at
+            # each frame: rewriting the whole list each time is quadratic (0.32 s of the
+            # fig3 protocol's 425 frames, against 1.5 ms once)
+            if len(frames) % PVD_EVERY == 0:
+                write_pvd(pvd_path, frames, durable=False)
         if on_progress is not None:
             on_progress(rec)
 
@@ -218,10 +225,6 @@ def write_rod_results(case, results_dir, on_progress: Callable | None = None,
         follow_path(rod, waypoints_from_case(case), controls, on_step=on_step,
                     linear_solver=linear_solver, stability=case.solver.stability,
                     keep_states=False)
-    except PathError:
-        if not frames:
-            write_pvd(pvd_path, frames, durable=False)
-        raise
-    if not frames:
+    finally:  # stopped, interrupted or done: the pvd lists every frame written
         write_pvd(pvd_path, frames, durable=False)
     return [csv_path, pvd_path]
