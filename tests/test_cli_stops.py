@@ -28,6 +28,18 @@ def test_a_kirchhoff_rod_that_stops_is_exit_1_with_one_message(tmp_path, monkeyp
     assert "Traceback" not in out + err
 
 
+def short_stretch(tmp_path):
+    """A case directory of the ci rod's section, 12 elements a coil, stretched to
+    z/L = 0.3 at n0 (a few states), no stability check."""
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text(
+        "[geometry]\ncoils = 3.0\n[mesh]\ncore_divisions = 1\nring_divisions = 1\n"
+        "elements_per_coil = 12\n[protocol]\npath = [[3.0, 0.3]]\n"
+        "[solver]\nstability = false\n")
+    return case
+
+
 def test_a_passage_of_the_rod_through_itself_stops_the_solve(tmp_path, monkeypatch, capsys):
     """The solve stage checks the linking number of the rod's ribbon (mesh/linking.py)
     at its first state and at every event; where it is not the natural state's, the
@@ -37,12 +49,7 @@ def test_a_passage_of_the_rod_through_itself_stops_the_solve(tmp_path, monkeypat
     tested in tests/test_linking.py)."""
     import helixfem.solve_stage as stage
 
-    case = tmp_path / "case"
-    case.mkdir()
-    (case / "case.toml").write_text(
-        "[geometry]\ncoils = 3.0\n[mesh]\ncore_divisions = 1\nring_divisions = 1\n"
-        "elements_per_coil = 12\n[protocol]\npath = [[3.0, 0.3]]\n"
-        "[solver]\nstability = false\n")
+    case = short_stretch(tmp_path)
     natural = stage.StateWriter.linking
 
     def linking(self, x, n):
@@ -63,12 +70,7 @@ def test_a_resume_past_a_passage_stops_before_it_steps(tmp_path, monkeypatch, ca
     path follower takes a step or a snap's descent: exit 1, one message, nothing added."""
     import helixfem.solve_stage as stage
 
-    case = tmp_path / "case"
-    case.mkdir()
-    (case / "case.toml").write_text(
-        "[geometry]\ncoils = 3.0\n[mesh]\ncore_divisions = 1\nring_divisions = 1\n"
-        "elements_per_coil = 12\n[protocol]\npath = [[3.0, 0.3]]\n"
-        "[solver]\nstability = false\n")
+    case = short_stretch(tmp_path)
     step = stage.StateWriter.__call__
     calls = []
 
