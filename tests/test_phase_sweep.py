@@ -232,7 +232,8 @@ SWEEPS = {
     "v.toml": 'stages = ["kirchhoff"]\n[set]\n' + ROD + '"trajectory.z_start" = 0.82\n'
               '"trajectory.z_end" = 0.99\n[vary]\n"trajectory.n_over_n0" = [0.3]\n',
     # the same two horizontal trajectories in 3D FE, one on each worker (the ci solve:
-    # ~100 s alone on this machine at 0.82, ~150 s at 0.9, where it snaps three times)
+    # ~100 s alone on this machine at 0.82, ~150 s at 0.9, where its injection and its
+    # absorption are continuous)
     "fe.toml": 'stages = ["mesh", "solve", "kirchhoff"]\n[set]\n' + ROD
                + '[vary]\n"protocol.z_over_L" = [0.82, 0.9]\n',
 }
