@@ -20,7 +20,7 @@ EXAMPLES = ROOT / "examples"
 SCRIPTS = sorted(EXAMPLES.glob("*.py"))
 # examples run by another test, and that test's file
 RUN_ELSEWHERE = {
-    "plot_4_ci_unwinding.py": "test_unwind_ci.py",
+    "plot_4_ci_unwinding.py": "conftest.py",  # the suite's ci run, a session fixture
     "plot_5_solution_pvd.py": "test_unwind_ci.py",
 }
 
