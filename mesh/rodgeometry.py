@@ -48,6 +48,7 @@ __all__ = [
     "section_centerline",
     "section_frames",
     "frame_centerline",
+    "frame_sections",
     "winding_rate",
     "local_axis",
     "clamped_rod_axis",
@@ -171,6 +172,14 @@ def section_frames(rod_mesh: RodMesh, x: np.ndarray, stations: SectionStations |
 # ---------------------------------------------------------------------------- handedness
 
 
+def frame_sections(arclength: np.ndarray) -> np.ndarray:
+    """The cross-section of each node (N,): 0, 1, … in ascending reference arclength
+    (mm, (N,)), the nodes of equal arclength (to 1e-9 of L) in one section."""
+    key = np.round(np.asarray(arclength, dtype=float) / max(float(np.max(arclength)), 1e-300),
+                   9)
+    return np.unique(key, return_inverse=True)[1]
+
+
 def frame_centerline(points: np.ndarray, arclength: np.ndarray):
     """(s, centres): the mean of the current node positions of each cross-section
     (nodes of equal reference arclength), s ascending, mm. The O-grid section is symmetric
@@ -178,9 +187,7 @@ def frame_centerline(points: np.ndarray, arclength: np.ndarray):
     reference state; deformed, it differs from the area centroid by the strain times the
     section size (≪ d), which is below what the contact test resolves. Needs only the
     frame, not the mesh files (reading those imports all of VTK: 20 s here)."""
-    key = np.round(np.asarray(arclength, dtype=float) / max(float(np.max(arclength)), 1e-300),
-                   9)
-    s_key, station = np.unique(key, return_inverse=True)
+    station = frame_sections(arclength)
     count = np.bincount(station).astype(float)
     centres = np.stack([np.bincount(station, weights=points[:, i]) / count for i in range(3)],
                        axis=1)

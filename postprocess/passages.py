@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from mesh.linking import end_angle, rod_linking
-from mesh.rodgeometry import frame_centerline
+from mesh.rodgeometry import frame_centerline, frame_sections
 
 __all__ = ["Ribbon", "format_passages", "passage_frames", "self_passages"]
 
@@ -38,9 +38,7 @@ class Ribbon:
     def __init__(self, reference: np.ndarray, arclength: np.ndarray, turns: float = 0.0):
         self.arclength = np.asarray(arclength, dtype=float)
         reference = np.asarray(reference, dtype=float)
-        _, station = np.unique(np.round(self.arclength / max(float(np.max(self.arclength)),
-                                                             1e-300), 9),
-                               return_inverse=True)
+        station = frame_sections(self.arclength)
         radial = np.hypot(reference[:, 0], reference[:, 1])
         order = np.lexsort((-radial, station))  # by section, the farthest first
         self.edge = order[np.flatnonzero(np.r_[True, np.diff(station[order]) != 0])]

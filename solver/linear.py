@@ -63,6 +63,9 @@ def _import_pypardiso():
             os.environ["PYPARDISO_MKL_RT"] = found[0]
     import pypardiso
 
+    # each PyPardisoSolver() searches the same way unless told: where the listing found
+    # nothing, the library the module-level solver found (measured: 6 s per solver)
+    os.environ.setdefault("PYPARDISO_MKL_RT", pypardiso.ps.libmkl._name)
     return pypardiso
 
 
@@ -178,7 +181,6 @@ def _superlu(a: sp.csr_matrix) -> Factor:
 
 def _pardiso_nonsymmetric(a: sp.csr_matrix) -> Factor:
     pypardiso = _import_pypardiso()
-    _point_pypardiso_at_mkl(pypardiso)
     solver = pypardiso.PyPardisoSolver()
     solver.set_matrix_type(11)  # real nonsymmetric: safe for indefinite tangents too
     solver.factorize(a)
@@ -187,14 +189,6 @@ def _pardiso_nonsymmetric(a: sp.csr_matrix) -> Factor:
         return solver.solve(a, np.ascontiguousarray(b, dtype=float))
 
     return Factor("pardiso", solve, a.shape)
-
-
-def _point_pypardiso_at_mkl(pypardiso) -> None:
-    import os
-
-    # PyPardisoSolver() searches sys.prefix recursively for libmkl_rt unless told where
-    # it is (measured: 6 s per solver); the module-level solver found it once.
-    os.environ.setdefault("PYPARDISO_MKL_RT", pypardiso.ps.libmkl._name)
 
 
 def factorize(matrix: sp.spmatrix, method: str | DirectSolver = "auto") -> Factor:
@@ -329,7 +323,6 @@ class PardisoLDLT:
 
     def __init__(self, slots: int = 3):
         pypardiso = _import_pypardiso()
-        _point_pypardiso_at_mkl(pypardiso)
         self._pypardiso = pypardiso
         self.slots = slots
         self._patterns: list[_PardisoPattern] = []

@@ -35,29 +35,29 @@ _FASTMATH = {"reassoc", "contract"}  # as solver.fused_kernel: no finite-math as
 
 
 @njit(cache=True, fastmath=_FASTMATH, nogil=True)
-def _element_stress(ue, G, dV, modes, minv, mu, bulk, P, Jq):
-    """P (Q, 3, 3) MPa and J (Q,) of one element; ue (A, 3) mm, G (A, 3·Q) dN_a/dX_J
-    at point q in G[a, J·Q + q], dV (Q,), modes (Q, P), minv (P, P) as in
-    solver.fused_kernel._element. F is left in P's place before the stress replaces it."""
+def _element_stress(ue, G, dV, modes, minv, mu, bulk, P, Jq, H):
+    """P (Q, 3, 3) MPa, J (Q,) and the displacement gradient H = F − I (Q, 3, 3) of one
+    element; ue (A, 3) mm, G (A, 3·Q) dN_a/dX_J at point q in G[a, J·Q + q], dV (Q,),
+    modes (Q, P), minv (P, P) as in solver.fused_kernel._element."""
     na = G.shape[0]
     nq = dV.shape[0]
     npm = modes.shape[1]
     for q in range(nq):
         for i in range(3):
             for J in range(3):
-                P[q, i, J] = 0.0
+                H[q, i, J] = 0.0
     for a in range(na):
         for i in range(3):
             u = ue[a, i]
             for J in range(3):
                 g_row = G[a, J * nq:(J + 1) * nq]
                 for q in range(nq):
-                    P[q, i, J] += u * g_row[q]
+                    H[q, i, J] += u * g_row[q]
     jm1 = np.empty(nq)
     for q in range(nq):
-        h00, h01, h02 = P[q, 0, 0], P[q, 0, 1], P[q, 0, 2]
-        h10, h11, h12 = P[q, 1, 0], P[q, 1, 1], P[q, 1, 2]
-        h20, h21, h22 = P[q, 2, 0], P[q, 2, 1], P[q, 2, 2]
+        h00, h01, h02 = H[q, 0, 0], H[q, 0, 1], H[q, 0, 2]
+        h10, h11, h12 = H[q, 1, 0], H[q, 1, 1], H[q, 1, 2]
+        h20, h21, h22 = H[q, 2, 0], H[q, 2, 1], H[q, 2, 2]
         # J − 1 without cancellation (solver.material.det_minus_one)
         tr = h00 + h11 + h22
         tr_h2 = h00 * h00 + h11 * h11 + h22 * h22 + 2.0 * (h01 * h10 + h02 * h20 + h12 * h21)
@@ -74,9 +74,9 @@ def _element_stress(ue, G, dV, modes, minv, mu, bulk, P, Jq):
         for r in range(npm):
             pe[p] += bulk * minv[p, r] * gp[r]
     for q in range(nq):
-        f00, f01, f02 = P[q, 0, 0] + 1.0, P[q, 0, 1], P[q, 0, 2]
-        f10, f11, f12 = P[q, 1, 0], P[q, 1, 1] + 1.0, P[q, 1, 2]
-        f20, f21, f22 = P[q, 2, 0], P[q, 2, 1], P[q, 2, 2] + 1.0
+        f00, f01, f02 = H[q, 0, 0] + 1.0, H[q, 0, 1], H[q, 0, 2]
+        f10, f11, f12 = H[q, 1, 0], H[q, 1, 1] + 1.0, H[q, 1, 2]
+        f20, f21, f22 = H[q, 2, 0], H[q, 2, 1], H[q, 2, 2] + 1.0
         j = Jq[q]
         # F⁻ᵀ = cof(F) / J
         c00 = (f11 * f22 - f12 * f21) / j
@@ -120,8 +120,9 @@ def _band(u, reference, cells, grad, dV, modes, mass_inv, mu, bulk, elements, dw
                 ue[a, i] = u[3 * cells[e, a] + i]
                 pos[a, i] = reference[cells[e, a], i] + ue[a, i]
         P = np.empty((nq, 3, 3))
+        H = np.empty((nq, 3, 3))
         Jq = np.empty(nq)
-        _element_stress(ue, grad[e], dV[e], modes, mass_inv[e], mu, bulk, P, Jq)
+        _element_stress(ue, grad[e], dV[e], modes, mass_inv[e], mu, bulk, P, Jq, H)
         m = 0.0
         f = 0.0
         for q in range(nq):
@@ -149,28 +150,22 @@ def _cells(u, cells, grad, dV, modes, mass_inv, mu, bulk, J_out, pressure, von_m
             for i in range(3):
                 ue[a, i] = u[3 * cells[e, a] + i]
         P = np.empty((nq, 3, 3))
+        H = np.empty((nq, 3, 3))
         Jq = np.empty(nq)
-        _element_stress(ue, grad[e], dV[e], modes, mass_inv[e], mu, bulk, P, Jq)
+        s = np.empty((3, 3))
+        _element_stress(ue, grad[e], dV[e], modes, mass_inv[e], mu, bulk, P, Jq, H)
         vol = 0.0
         sj = 0.0
         sp = 0.0
         sv = 0.0
         for q in range(nq):
             j = Jq[q]
-            # F again from u (P holds the stress now): σ = P Fᵀ / J
-            F = np.zeros((3, 3))
-            for a in range(na):
-                for i in range(3):
-                    for J in range(3):
-                        F[i, J] += ue[a, i] * grad[e, a, J * nq + q]
-            for i in range(3):
-                F[i, i] += 1.0
-            s = np.zeros((3, 3))
+            # σ = P Fᵀ / J, F = I + H
             for i in range(3):
                 for k in range(3):
-                    acc = 0.0
+                    acc = P[q, i, k]
                     for J in range(3):
-                        acc += P[q, i, J] * F[k, J]
+                        acc += P[q, i, J] * H[q, k, J]
                     s[i, k] = acc / j
             mean = (s[0, 0] + s[1, 1] + s[2, 2]) / 3.0
             dev2 = 0.0
