@@ -8,35 +8,30 @@ object (``solve(b)``) is the unit handed around, not a one-shot ``spsolve``.
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
-import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from solver.banded import (
+    BANDED_LIMIT,
+    BandLayout,
+    BorderedBandLayout,
+    banded_factor,
+    banded_lu,
+    bordered_banded_lu,
+    half_bandwidths,
+    narrow,
+    row_of_entries,
+)
+from solver.factor import Factor
 from solver.sparse_pattern import KnownPattern, as_csr, gather
 
+__all__ = ["BANDED_LIMIT", "DirectSolver", "Factor", "PardisoLDLT", "as_direct_solver",
+           "factorize", "half_bandwidths", "pardiso_available", "resolve_method"]
+
 METHODS = ("auto", "superlu", "pardiso")
-
-#: 'auto' factorises a matrix whose nonzeros lie within this many diagonals of the main
-#: one with LAPACK's banded LU instead of SuperLU: the Kirchhoff rod's interleaved dofs
-#: give a tangent of half-bandwidth 10, on which dgbtrf took 0.25–0.3 ms against
-#: 1.2–1.9 ms for SuperLU (919 dofs, 9.5-coil rod); the FE rod's tangent is far wider.
-BANDED_LIMIT = 32
-
-
-@dataclass
-class Factor:
-    """A factorised square sparse matrix. ``solve(b)`` accepts (n,) or (n, k) arrays.
-    ``negative_pivots``: the number of negative eigenvalues of a symmetric matrix (its
-    inertia, from the LDLᵀ pivots), where the factorisation knows it; else None."""
-
-    method: str
-    solve: Callable[[np.ndarray], np.ndarray]
-    shape: tuple[int, int]
-    negative_pivots: int | None = None
 
 
 def pardiso_available() -> bool:
@@ -80,100 +75,6 @@ def resolve_method(method: str) -> str:
     return method
 
 
-def _row_of_entries(a: sp.csr_matrix) -> np.ndarray:
-    """The row of each stored entry of a CSR matrix, (nnz,)."""
-    return np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
-
-
-def half_bandwidths(a: sp.csr_matrix) -> tuple[int, int]:
-    """(kl, ku): the number of sub- and super-diagonals holding the nonzeros of ``a``."""
-    rows = _row_of_entries(a)
-    offset = a.indices - rows
-    if offset.size == 0:
-        return 0, 0
-    return int(max(-offset.min(), 0)), int(max(offset.max(), 0))
-
-
-def _banded(a: sp.csr_matrix, kl: int, ku: int) -> Factor:
-    """LU with partial pivoting of a banded matrix (LAPACK dgbtrf/dgbtrs)."""
-    if not a.has_canonical_format:  # duplicates would be overwritten, not summed
-        a = a.copy()
-        a.sum_duplicates()
-    return _banded_lu(a.data, _BandLayout.of(a, kl, ku))
-
-
-@dataclass(frozen=True)
-class _BandLayout:
-    """Where a canonical CSR pattern's entries go in LAPACK's band storage: the matrix
-    (2kl + ku + 1, n), entry (i, j) at row kl + ku + i − j, column j (``flat``: those
-    positions in the flattened array, in the order of the CSR data). For a pattern
-    that is its own transpose, also the upper triangle in symmetric band storage
-    (ku + 1, n), entry (i ≤ j) at row ku + i − j (``upper``: which data, ``upper_flat``:
-    where), and ``transpose``: the data's permutation to the transpose's order."""
-
-    kl: int
-    ku: int
-    n: int
-    flat: np.ndarray
-    upper: np.ndarray | None = None
-    upper_flat: np.ndarray | None = None
-    transpose: np.ndarray | None = None
-
-    @classmethod
-    def of(cls, a: sp.csr_matrix, kl: int, ku: int) -> _BandLayout:
-        n = a.shape[0]
-        rows = _row_of_entries(a)
-        flat = (kl + ku + rows - a.indices) * n + a.indices
-        key = rows.astype(np.int64) * n + a.indices  # sorted: canonical CSR
-        mirrored = a.indices.astype(np.int64) * n + rows
-        where = np.minimum(np.searchsorted(key, mirrored), key.size - 1)
-        if kl != ku or not np.array_equal(key[where], mirrored):
-            return cls(kl, ku, n, flat)
-        upper = np.flatnonzero(rows <= a.indices)
-        upper_flat = (ku + rows[upper] - a.indices[upper]) * n + a.indices[upper]
-        return cls(kl, ku, n, flat, upper, upper_flat, where)
-
-
-def _banded_lu(data: np.ndarray, layout: _BandLayout) -> Factor:
-    """The factor of the matrix whose CSR data are ``data`` on the pattern of ``layout``:
-    Cholesky (LAPACK dpbtrf/dpbtrs) when it is symmetric positive definite, else LU with
-    partial pivoting (dgbtrf/dgbtrs). Why Cholesky first: the Kirchhoff rod's tangents
-    are symmetric and, along its stable branches, definite, and on the paper's rod
-    (2 729 free dofs, half-bandwidth 10) dpbtrf took 0.25 ms against dgbtrf's 0.50 ms
-    and a solve 0.06 ms against 0.12 ms (best of 30, side by side); an indefinite or
-    singular matrix costs one failed dpbtrf more and gets the LU as before.
-    Plain assignment into the band (no duplicates): 0.46 ms against 1.1 ms for np.add.at
-    on that rod, of a 2.4 ms factorisation."""
-    kl, ku, n = layout.kl, layout.ku, layout.n
-    if layout.upper is not None and np.array_equal(data, data[layout.transpose]):
-        sb = np.zeros((ku + 1, n))
-        sb.ravel()[layout.upper_flat] = data[layout.upper]
-        c, info = lapack.dpbtrf(sb, overwrite_ab=1)
-        if info == 0:
-            def solve_cholesky(b: np.ndarray) -> np.ndarray:
-                x, info_s = lapack.dpbtrs(c, np.asarray(b, dtype=float))
-                if info_s != 0:
-                    raise ValueError(f"dpbtrs: illegal argument {-info_s}")
-                return x
-
-            return Factor("banded-cholesky", solve_cholesky, (n, n))
-    ab = np.zeros((2 * kl + ku + 1, n))
-    ab.ravel()[layout.flat] = data
-    lu, piv, info = lapack.dgbtrf(ab, kl, ku, overwrite_ab=1)
-    if info > 0:
-        raise RuntimeError("Factor is exactly singular")
-    if info < 0:
-        raise ValueError(f"dgbtrf: illegal argument {-info}")
-
-    def solve(b: np.ndarray) -> np.ndarray:
-        x, info_s = lapack.dgbtrs(lu, kl, ku, np.asarray(b, dtype=float), piv)
-        if info_s != 0:
-            raise ValueError(f"dgbtrs: illegal argument {-info_s}")
-        return x
-
-    return Factor("banded", solve, (n, n))
-
-
 def _superlu(a: sp.csr_matrix) -> Factor:
     lu = spla.splu(a.tocsc(), permc_spec="COLAMD")
     return Factor("superlu", lu.solve, a.shape)
@@ -211,12 +112,7 @@ def factorize(matrix: sp.spmatrix, method: str | DirectSolver = "auto") -> Facto
 
 def _banded_if_narrow(a: sp.csr_matrix) -> Factor | None:
     kl, ku = half_bandwidths(a)
-    return _banded(a, kl, ku) if _narrow(a, kl, ku) else None
-
-
-def _narrow(a: sp.csr_matrix, kl: int, ku: int) -> bool:
-    """Is the banded LU the one for ``a`` (half-bandwidths kl, ku; BANDED_LIMIT)?"""
-    return max(kl, ku) <= BANDED_LIMIT and a.shape[0] > 4 * (kl + ku + 1)
+    return banded_factor(a, kl, ku) if narrow(a, kl, ku) else None
 
 
 class DirectSolver:
@@ -232,12 +128,13 @@ class DirectSolver:
     injection (λ_min = 1.9e-10 N/mm) a refactorisation took 0.70 s against SuperLU's
     3.2 s, and the three lowest eigenvalues agreed to 6e-6.
 
-    ``method``: 'auto' (banded LU for banded matrices such as the Kirchhoff rod's, else
-    PARDISO LDLᵀ when pypardiso is installed, else SuperLU), 'superlu', or 'pardiso'
-    (PARDISO LDLᵀ; pypardiso required). A matrix PARDISO can only factorise by
-    perturbing pivots (exactly or nearly singular to working precision, or indefinite
-    beyond what its supernodal pivoting handles) is factorised by SuperLU instead, so
-    the solutions never come from a perturbed matrix.
+    ``method``: 'auto' (banded LU for banded matrices such as the Kirchhoff rod's, the
+    same bordered by one row and column by block elimination on it
+    (solver.banded.bordered_banded_lu), else PARDISO LDLᵀ when pypardiso is installed,
+    else SuperLU), 'superlu', or 'pardiso' (PARDISO LDLᵀ; pypardiso required). A
+    matrix PARDISO can only factorise by perturbing pivots (exactly or nearly singular
+    to working precision, or indefinite beyond what its supernodal pivoting handles) is
+    factorised by SuperLU instead, so the solutions never come from a perturbed matrix.
     ``profile``: a solver.profile.Profile that times the factorisations ('factorise'),
     the solves with their factors ('back-substitute') and the eigenvalues solved with
     this solver (solver.stability.lowest_eigenpairs).
@@ -257,7 +154,10 @@ class DirectSolver:
         # pattern, whose bandwidth and layout need not be measured per factorisation
         # (the Kirchhoff rod's 7 000 banded LUs of the fig3 protocol: 6.5 s of cProfile
         # time measuring bandwidths, 3 s checking canonical formats)
-        self._band: tuple[KnownPattern, _BandLayout] | None = None
+        self._band: tuple[KnownPattern, BandLayout] | None = None
+        # the last banded pattern bordered by one row and column (a constrained
+        # minimum's tangent on the Kirchhoff rod), and its layout
+        self._bordered: tuple[KnownPattern, BorderedBandLayout] | None = None
         if method == "pardiso" or (method == "auto" and pardiso_available()):
             self._pardiso = PardisoLDLT()
 
@@ -272,17 +172,29 @@ class DirectSolver:
         a = as_csr(matrix)
         if self.method == "auto" and self._band is not None and self._band[0].matches(a):
             # a pattern equal to a canonical one is canonical
-            return _banded_lu(a.data, self._band[1])
+            return banded_lu(a.data, self._band[1])
+        if (self.method == "auto" and self._bordered is not None
+                and self._bordered[0].matches(a)):
+            return bordered_banded_lu(a, self._bordered[1], lambda: self._general(a))
         if self.method == "auto" and not self._known_wide(a):
+            if not a.has_canonical_format:  # duplicates would be overwritten
+                a = a.copy()
+                a.sum_duplicates()
             kl, ku = half_bandwidths(a)
-            if _narrow(a, kl, ku):
-                if not a.has_canonical_format:  # duplicates would be overwritten
-                    a = a.copy()
-                    a.sum_duplicates()
-                layout = _BandLayout.of(a, kl, ku)
+            if narrow(a, kl, ku):
+                layout = BandLayout.of(a, kl, ku)
                 self._band = (KnownPattern(a), layout)
-                return _banded_lu(a.data, layout)
+                return banded_lu(a.data, layout)
+            bordered = BorderedBandLayout.of(a)
+            if bordered is not None:
+                self._bordered = (KnownPattern(a), bordered)
+                return bordered_banded_lu(a, bordered, lambda: self._general(a))
             self._wide = [*self._wide[-1:], KnownPattern(a)]
+        return self._general(a)
+
+    def _general(self, a: sp.csr_matrix) -> Factor:
+        """PARDISO's LDLᵀ when there is one and it factorises ``a`` unperturbed, else
+        SuperLU."""
         if self._pardiso is not None:
             factor = self._pardiso.factorize(a)
             if factor is not None:
@@ -356,7 +268,7 @@ def _symmetric(a: sp.csr_matrix) -> bool:
 
 
 def _full_diagonal(a: sp.csr_matrix) -> bool:
-    rows = _row_of_entries(a)
+    rows = row_of_entries(a)
     return int(np.count_nonzero(a.indices == rows)) == a.shape[0]
 
 
@@ -366,7 +278,7 @@ class _PardisoPattern:
     def __init__(self, pypardiso, a: sp.csr_matrix, slots: int, counts: dict):
         self.shape = a.shape
         self.pattern = KnownPattern(a)
-        rows = _row_of_entries(a)
+        rows = row_of_entries(a)
         self.upper = np.flatnonzero(a.indices >= rows)
         upper = sp.csr_matrix((a.data[self.upper], a.indices[self.upper],
                                np.concatenate([[0], np.cumsum(np.bincount(

@@ -75,6 +75,19 @@ def _pardiso_solver():
     return DirectSolver("pardiso")
 
 
+def _solves_as_superlu(factor, a, columns: int, seed: int, bound: float) -> None:
+    """``factor`` of ``a`` solves one and ``columns`` random right-hand sides as SuperLU
+    does, to ``bound`` relative to the solution's largest entry, with a residual that
+    small too."""
+    b = np.random.default_rng(seed).standard_normal((a.shape[0], columns))
+    reference = factorize(a, "superlu")
+    for rhs in (b[:, 0], b):
+        x = factor.solve(rhs)
+        assert x.shape == rhs.shape
+        assert np.abs(x - reference.solve(rhs)).max() <= bound * np.abs(x).max()
+        assert np.abs(a @ x - rhs).max() <= bound * np.abs(a).max() * np.abs(x).max()
+
+
 def test_pardiso_ldlt_agrees_with_superlu_on_an_indefinite_matrix():
     a = _symmetric_indefinite()
     eig = np.linalg.eigvalsh(a.toarray())
@@ -82,14 +95,8 @@ def test_pardiso_ldlt_agrees_with_superlu_on_an_indefinite_matrix():
     solver = _pardiso_solver()
     factor = solver.factorize(a)
     assert factor.method == "pardiso-ldlt"
-    b = np.random.default_rng(6).standard_normal((a.shape[0], 3))
-    ref = factorize(a, "superlu")
-    for rhs in (b[:, 0], b):
-        x = factor.solve(rhs)
-        assert x.shape == rhs.shape
-        # cond(a) < 1e3 here: both solvers are backward stable, so 1e-10 is loose
-        assert np.abs(a @ x - rhs).max() < 1e-10
-        assert np.abs(x - ref.solve(rhs)).max() < 1e-10
+    # cond(a) < 1e3 here: both solvers are backward stable, so 1e-10 is loose
+    _solves_as_superlu(factor, a, columns=3, seed=6, bound=1e-10)
 
 
 def test_pardiso_keeps_one_analysis_and_old_factors_stay_valid():
@@ -270,3 +277,89 @@ def test_symmetric_definite_banded_matrices_get_the_banded_cholesky():
 
 def _row_of(a):
     return np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+
+
+# --- a banded matrix bordered by one row and column (solver.banded) ----------------------
+
+
+def _bordered(a: sp.csr_matrix, d: np.ndarray) -> sp.csr_matrix:
+    from solver.constrained import bordered_matrix
+
+    return bordered_matrix(a, d)
+
+
+def _nearly_singular_tridiagonal(n=400, gap=1e-9):
+    """The 1-D Laplacian (a Kirchhoff rod's stiffness in miniature) shifted so that its
+    lowest eigenvalue is ``gap`` (relative to its largest, ~4): nearly singular along
+    its smooth lowest mode, as a rod's tangent is at a snap's critical point."""
+    lap = sp.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1])
+    lowest = 2 - 2 * np.cos(np.pi / (n + 1))
+    mode = np.sin(np.pi * np.arange(1, n + 1) / (n + 1))
+    return (lap + (gap * 4 - lowest) * sp.identity(n)).tocsr(), mode / np.linalg.norm(mode)
+
+
+def test_a_bordered_banded_matrix_is_solved_on_the_banded_factor():
+    """[[A, d], [dᵀ, 0]] with A banded and nearly singular along d's direction (a
+    constrained minimum's tangent at a snap): the direct solver takes block elimination
+    on A's banded factor with refinement ('bordered-banded'), not PARDISO or SuperLU,
+    and its solution is SuperLU's. The bordered matrix is well conditioned (~2e4) while
+    A's condition number is ~4e14: plain block elimination was 9e-7 off SuperLU's
+    solution (relative), the refined one 3e-14; the bound 1e-10 lies between, with
+    room for another machine's round-off (cond × eps ~ 5e-12)."""
+    from solver.linear import DirectSolver
+
+    a, mode = _nearly_singular_tridiagonal(gap=1e-14)
+    d = mode + 0.1 * np.random.default_rng(7).standard_normal(mode.size) / np.sqrt(mode.size)
+    m = _bordered(a, d)
+    factor = DirectSolver("auto").factorize(m)
+    assert factor.method == "bordered-banded"
+    _solves_as_superlu(factor, m, columns=2, seed=8, bound=1e-10)
+
+
+def test_a_bordered_matrix_with_a_singular_banded_block_goes_to_the_general_solver():
+    """A exactly singular (a zero row and column inside the band): its banded factor
+    fails, so the bordered matrix is factorised in general and still solved, since the
+    border restores its regularity."""
+    from solver.linear import DirectSolver
+
+    a = _banded_matrix(kl=2, ku=2)
+    a = ((a + a.T) / 2).tolil()
+    a[10, :] = 0.0
+    a[:, 10] = 0.0
+    a[10, 10] = 1.0
+    a = a.tocsr()
+    a[10, 10] = 0.0  # stored, as the tangents' diagonals are
+    d = np.zeros(300)
+    d[10] = 1.0
+    m = _bordered(a, d)
+    factor = DirectSolver("auto").factorize(m)
+    assert factor.method != "bordered-banded"
+    b = np.arange(301.0)
+    assert np.abs(m @ factor.solve(b) - b).max() < 1e-9 * np.abs(b).max()
+
+
+def test_a_bordered_solve_that_cannot_be_refined_is_handed_to_the_general_solver(monkeypatch):
+    """Without refinement steps and with a backward error no elimination reaches, every
+    solve goes to the general factorisation, made once and reused."""
+    import solver.banded as banded
+    from solver.linear import DirectSolver
+
+    monkeypatch.setattr(banded, "BORDERED_REFINEMENTS", 0)
+    monkeypatch.setattr(banded, "BORDERED_BACKWARD_ERROR", 0.0)
+    a, mode = _nearly_singular_tridiagonal(n=200, gap=1e-3)
+    m = _bordered(a, mode)
+    solver = DirectSolver("superlu")
+    made = []
+    real = solver.factorize
+
+    def counted(matrix):
+        made.append(matrix.shape)
+        return real(matrix)
+
+    solver.factorize = counted
+    layout = banded.BorderedBandLayout.of(m)
+    factor = banded.bordered_banded_lu(m, layout, lambda: solver.factorize(m))
+    for seed in (1, 2):
+        b = np.random.default_rng(seed).standard_normal(201)
+        assert np.abs(m @ factor.solve(b) - b).max() < 1e-10
+    assert made == [(201, 201)]

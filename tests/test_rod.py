@@ -637,3 +637,43 @@ def test_a_snap_into_the_frame_singularity_stops_with_its_reason(tmp_path):
         write_rod_results(case, tmp_path)
     assert "stalled" in str(stop.value) and "points straight down" in str(stop.value)
     assert (tmp_path / "rod.csv").exists()  # the states reached are kept
+
+
+def test_a_constrained_minimum_on_the_rod_uses_the_bordered_banded_solve():
+    """The constrained minima of a snap's relaxation solve the rod's banded tangent
+    bordered by the constraint's direction: the direct solver does it on the banded
+    factor ('bordered-banded'; PARDISO took 3–40 ms a factorisation and solve of the
+    paper's rod against 1–5 ms, SuperLU ~250 ms), to the minimum SuperLU's factors find.
+    Both converge to the constrained minimum at tolerance 1e-10 of the clamp forces, so
+    they agree to 1e-8 mm."""
+    from solver.constrained import constrained_minimum
+    from solver.linear import DirectSolver
+    from solver.newton import FreeBlocks, NewtonControls
+
+    rod = _short_helix(epc=24, coils=3.0)
+    z = 0.8 * rod.length
+    x = _walk(rod, rod.natural_state(), (3.0, rod.geometry.z0), (3.0, z), 6)
+    blocks = FreeBlocks(rod.n_dofs, rod.clamped)
+    h_ff, _ = blocks.split(rod.hessian(x))
+    _, modes = spla.eigsh(h_ff.tocsc(), k=1, sigma=0.0)
+    direction = modes[:, 0]
+    controls = NewtonControls(tolerance=1e-10)
+    found = {}
+    for method in ("auto", "superlu"):
+        solver = DirectSolver(method)
+        methods = []
+        factorize = solver.factorize
+
+        def recording(matrix, factorize=factorize, methods=methods):
+            factor = factorize(matrix)
+            methods.append(factor.method)
+            return factor
+
+        solver.factorize = recording
+        found[method] = constrained_minimum(rod, x, x, direction, 0.5, controls, solver,
+                                            blocks)
+        assert found[method].converged and found[method].iterations >= 2
+        found[method, "methods"] = set(methods)
+    assert found["auto", "methods"] == {"bordered-banded"}
+    assert found["superlu", "methods"] == {"superlu"}
+    assert np.abs(found["auto"].x - found["superlu"].x).max() < 1e-8
