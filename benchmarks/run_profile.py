@@ -62,6 +62,9 @@ def main() -> None:
     ap.add_argument("case", type=Path)
     args = ap.parse_args()
     res = args.case / "results"
+    if not (res / "history.csv").is_file() or not (res / "solve.json").is_file():
+        ap.error(f"case: '{args.case}' has no results/history.csv and results/solve.json "
+                 "(give the directory of a solved case)")
     history = read_table(res / "history.csv")
     solve = json.loads((res / "solve.json").read_text(encoding="utf-8"))
     sessions = solve.get("sessions", [solve])
