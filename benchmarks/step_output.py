@@ -103,7 +103,9 @@ def main() -> None:
             return model.hessian(x)
 
         print(f"{'(tangent)':>16}: {_best(tangent, args.repeat):7.3f} s")
-        h_ff, _ = blocks.split(model.hessian(x))
+        h = model.hessian(x)
+        print(f"{'(split)':>16}: {_best(lambda: blocks.split(h), args.repeat):7.3f} s")
+        h_ff, _ = blocks.split(h)
         print(f"{'(factorise)':>16}: {_best(lambda: solver.factorize(h_ff), args.repeat):7.3f} s")
     print(f"sizes: x {np.asarray(x).nbytes / 1e6:.1f} MB")
 
