@@ -121,9 +121,10 @@ def banded_lu(data: np.ndarray, layout: BandLayout) -> Factor:
     return Factor("banded", solve, (n, n))
 
 
-def narrow(a: sp.csr_matrix, kl: int, ku: int) -> bool:
-    """Is the banded LU the one for ``a`` (half-bandwidths kl, ku; BANDED_LIMIT)?"""
-    return max(kl, ku) <= BANDED_LIMIT and a.shape[0] > 4 * (kl + ku + 1)
+def narrow(n: int, kl: int, ku: int) -> bool:
+    """Is the banded LU the one for an n × n matrix of half-bandwidths kl, ku
+    (BANDED_LIMIT)?"""
+    return max(kl, ku) <= BANDED_LIMIT and n > 4 * (kl + ku + 1)
 
 
 #: refinement steps of a bordered solve at most (each one matrix-vector product and
@@ -159,21 +160,39 @@ class BorderedBandLayout:
         m = n - 1
         if m < 1:
             return None
+        if not _sampled_rows_narrow(a, m):
+            return None
         rows = row_of_entries(a)
         cols = a.indices
         inner = (rows < m) & (cols < m)
         lead_take = np.flatnonzero(inner)
+        # the bandwidth first, from the entries' offsets: a wide matrix (the FE tangent,
+        # 13 M entries) is turned away without building its leading block
+        offset = cols[lead_take] - rows[lead_take]
+        kl = int(max(-offset.min(initial=0), 0))
+        ku = int(max(offset.max(initial=0), 0))
+        if not narrow(m, kl, ku):
+            return None
         counts = np.bincount(rows[lead_take], minlength=m)
         lead = sp.csr_matrix((np.zeros(lead_take.size), cols[lead_take],
                               np.concatenate([[0], np.cumsum(counts)])), shape=(m, m))
-        kl, ku = half_bandwidths(lead)
-        if not narrow(lead, kl, ku):
-            return None
         column = np.flatnonzero((cols == m) & (rows < m))
         row = np.flatnonzero((rows == m) & (cols < m))
         corner = np.flatnonzero((rows == m) & (cols == m))
         return cls(BandLayout.of(lead, kl, ku), lead_take, rows[column], column, cols[row],
                    row, int(corner[0]) if corner.size else -1)
+
+
+def _sampled_rows_narrow(a: sp.csr_matrix, m: int, samples: int = 64) -> bool:
+    """Do ``samples`` evenly spaced rows of ``a``'s leading m × m block lie within
+    BANDED_LIMIT of the diagonal? A necessary condition, which turns a wide matrix away
+    without a pass over all its entries (0.5 s on the 13 M entries of the FE tangent)."""
+    for r in np.unique(np.linspace(0, m - 1, samples).astype(np.int64)):
+        cols = a.indices[a.indptr[r]:a.indptr[r + 1]]
+        cols = cols[cols < m]
+        if cols.size and np.abs(cols - r).max() > BANDED_LIMIT:
+            return False
+    return True
 
 
 def bordered_banded_lu(a: sp.csr_matrix, layout: BorderedBandLayout,
@@ -224,12 +243,13 @@ def bordered_banded_lu(a: sp.csr_matrix, layout: BorderedBandLayout,
     def solve(b: np.ndarray) -> np.ndarray:
         b = np.asarray(b, dtype=float)
         x = eliminate(b)
-        for _ in range(BORDERED_REFINEMENTS + 1):
+        for refined in range(BORDERED_REFINEMENTS + 1):
             residual = b - a @ x
             scale = np.abs(magnitude @ np.abs(x)).max(initial=0.0) + np.abs(b).max(initial=0.0)
             if np.abs(residual).max(initial=0.0) <= BORDERED_BACKWARD_ERROR * scale:
                 return x
-            x = x + eliminate(residual)
+            if refined < BORDERED_REFINEMENTS:
+                x = x + eliminate(residual)
         return general().solve(b)
 
     return Factor("bordered-banded", solve, a.shape)

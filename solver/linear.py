@@ -112,7 +112,7 @@ def factorize(matrix: sp.spmatrix, method: str | DirectSolver = "auto") -> Facto
 
 def _banded_if_narrow(a: sp.csr_matrix) -> Factor | None:
     kl, ku = half_bandwidths(a)
-    return banded_factor(a, kl, ku) if narrow(a, kl, ku) else None
+    return banded_factor(a, kl, ku) if narrow(a.shape[0], kl, ku) else None
 
 
 class DirectSolver:
@@ -181,7 +181,7 @@ class DirectSolver:
                 a = a.copy()
                 a.sum_duplicates()
             kl, ku = half_bandwidths(a)
-            if narrow(a, kl, ku):
+            if narrow(a.shape[0], kl, ku):
                 layout = BandLayout.of(a, kl, ku)
                 self._band = (KnownPattern(a), layout)
                 return banded_lu(a.data, layout)
