@@ -19,6 +19,7 @@ Returns the PNG's path.
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -123,7 +124,8 @@ def plot_phase_figure(boundary: dict | None, table: list[dict], vertical: list[d
     ax.set_ylim(max(0.0, z0_over_L - 0.05), 1.0)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    ax.set_title(title or "phase diagram (Fig. 1(b))", fontsize=10)
+    # a title naming several sweep files is wider than the axes: wrapped, not clipped
+    ax.set_title(textwrap.fill(title or "phase diagram (Fig. 1(b))", 90), fontsize=10)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
