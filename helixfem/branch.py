@@ -116,7 +116,8 @@ def start_from_run(cdir: CaseDir, case: Case, model, say: Say) -> dict | None:
     on_path = (stage < leg) | ((stage == leg) & (arc <= length + SAME))
     # the rows from the start on the shared path, in order (a path is never revisited)
     first_off = int(np.argmin(on_path)) if not on_path.all() else len(on_path)
-    framed = {int(round(t)): name for t, name in read_pvd(pvd)}
+    listed = read_pvd(pvd)
+    framed = {int(round(t)): name for t, name in listed}
     rows = [i for i in range(first_off) if int(steps[i]) in framed and steps[i] > 0]
     if not rows:
         return None
@@ -155,7 +156,7 @@ def start_from_run(cdir: CaseDir, case: Case, model, say: Say) -> dict | None:
     cdir.results.mkdir(parents=True, exist_ok=True)
     (cdir.results / "history.csv").write_text("\n".join(lines[: last + 2]) + "\n",
                                               encoding="utf-8")
-    frames = [(t, name) for t, name in read_pvd(pvd) if t <= k]
+    frames = [(t, name) for t, name in listed if t <= k]
     for _, name in frames:
         shutil.copyfile(src.results / name, cdir.results / name)
     write_pvd(cdir.results / "solution.pvd", frames)

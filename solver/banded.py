@@ -34,8 +34,11 @@ def row_of_entries(a: sp.csr_matrix) -> np.ndarray:
 
 def half_bandwidths(a: sp.csr_matrix) -> tuple[int, int]:
     """(kl, ku): the number of sub- and super-diagonals holding the nonzeros of ``a``."""
-    rows = row_of_entries(a)
-    offset = a.indices - rows
+    return _offset_bandwidths(a.indices - row_of_entries(a))
+
+
+def _offset_bandwidths(offset: np.ndarray) -> tuple[int, int]:
+    """(kl, ku) of entries at column − row = ``offset``."""
     if offset.size == 0:
         return 0, 0
     return int(max(-offset.min(), 0)), int(max(offset.max(), 0))
@@ -168,9 +171,7 @@ class BorderedBandLayout:
         lead_take = np.flatnonzero(inner)
         # the bandwidth first, from the entries' offsets: a wide matrix (the FE tangent,
         # 13 M entries) is turned away without building its leading block
-        offset = cols[lead_take] - rows[lead_take]
-        kl = int(max(-offset.min(initial=0), 0))
-        ku = int(max(offset.max(initial=0), 0))
+        kl, ku = _offset_bandwidths(cols[lead_take] - rows[lead_take])
         if not narrow(m, kl, ku):
             return None
         counts = np.bincount(rows[lead_take], minlength=m)

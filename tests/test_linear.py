@@ -75,17 +75,20 @@ def _pardiso_solver():
     return DirectSolver("pardiso")
 
 
-def _solves_as_superlu(factor, a, columns: int, seed: int, bound: float) -> None:
+def _solves_as_superlu(factor, a, columns: int, seed: int, bound: float,
+                       relative: bool = False) -> None:
     """``factor`` of ``a`` solves one and ``columns`` random right-hand sides as SuperLU
-    does, to ``bound`` relative to the solution's largest entry, with a residual that
-    small too."""
+    does, and with a small residual: both below ``bound``, absolute, or with
+    ``relative`` relative to the solution's largest entry (the residual to |a|·|x|)."""
     b = np.random.default_rng(seed).standard_normal((a.shape[0], columns))
     reference = factorize(a, "superlu")
     for rhs in (b[:, 0], b):
         x = factor.solve(rhs)
         assert x.shape == rhs.shape
-        assert np.abs(x - reference.solve(rhs)).max() <= bound * np.abs(x).max()
-        assert np.abs(a @ x - rhs).max() <= bound * np.abs(a).max() * np.abs(x).max()
+        size = np.abs(x).max() if relative else 1.0
+        magnitude = np.abs(a).max() * size if relative else 1.0
+        assert np.abs(x - reference.solve(rhs)).max() < bound * size
+        assert np.abs(a @ x - rhs).max() < bound * magnitude
 
 
 def test_pardiso_ldlt_agrees_with_superlu_on_an_indefinite_matrix():
@@ -313,7 +316,7 @@ def test_a_bordered_banded_matrix_is_solved_on_the_banded_factor():
     m = _bordered(a, d)
     factor = DirectSolver("auto").factorize(m)
     assert factor.method == "bordered-banded"
-    _solves_as_superlu(factor, m, columns=2, seed=8, bound=1e-10)
+    _solves_as_superlu(factor, m, columns=2, seed=8, bound=1e-10, relative=True)
 
 
 def test_a_bordered_matrix_with_a_singular_banded_block_goes_to_the_general_solver():
