@@ -8,7 +8,8 @@ the handedness (FERod.chirality), the self-contact gap (solver.records.centerlin
 clamp tractions (solver.tractions.clamp_traction_loads), the frame's fields
 (FERod.fields), the whole VTU frame (solver.frames.FrameWriter.write, into a temporary
 folder), the checkpoint (solver.output.write_checkpoint with x and x_previous), and, for
-scale, one tangent assembly and one factorisation of the same state. Why: on fig2-z082's
+scale, one tangent assembly (whole, then split into H_ff and H_fc, and assembled straight
+into the blocks as the solvers do) and one factorisation of the same state. Why: on fig2-z082's
 soft stretch (default mesh, MKL on two threads, the machine to itself) a session's
 buckets (tangent, factorisation, gradient, energy, back-substitution, eigenvalues) held
 309 of its 454 s over 24 states: ~6 s a state went elsewhere, as much as five Newton
@@ -106,6 +107,13 @@ def main() -> None:
         h = model.hessian(x)
         print(f"{'(split)':>16}: {_best(lambda: blocks.split(h), args.repeat):7.3f} s")
         h_ff, _ = blocks.split(h)
+
+        def tangent_in_blocks():
+            model._cache_x = None
+            return blocks.tangent(model, x)
+
+        # what the solvers use: the kernel adds into H_ff and H_fc, no split
+        print(f"{'(tangent, blocks)':>16}: {_best(tangent_in_blocks, args.repeat):7.3f} s")
         print(f"{'(factorise)':>16}: {_best(lambda: solver.factorize(h_ff), args.repeat):7.3f} s")
     print(f"sizes: x {np.asarray(x).nbytes / 1e6:.1f} MB")
 

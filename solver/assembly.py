@@ -36,7 +36,7 @@ from numba import njit
 from solver import material as mat
 from solver.sparse_pattern import csr_on_pattern
 
-__all__ = ["ElementResult", "HexAssembly", "contract_tangent",
+__all__ = ["BlockScatter", "ElementResult", "HexAssembly", "block_scatter", "contract_tangent",
            "deformation_gradient", "dof_pattern", "evaluate_numpy", "greedy_colours",
            "inverse_3x3", "mixed_neo_hookean", "node_pattern"]
 
@@ -198,6 +198,7 @@ class HexAssembly:
         self.nnz = self.indices.size
         self._grad_aqj = None
         self._scatter = None
+        self._full_blocks = None
         self._colours()
 
     @property
@@ -209,6 +210,16 @@ class HexAssembly:
             self._grad_aqj = np.ascontiguousarray(
                 self.grad.transpose(0, 2, 1, 3).reshape(ne, na, -1))
         return self._grad_aqj
+
+    @property
+    def full_blocks(self) -> BlockScatter:
+        """The pattern itself as the compiled kernel's :class:`BlockScatter`: every
+        node free, the whole matrix its free-free block."""
+        if self._full_blocks is None:
+            self._full_blocks = BlockScatter(
+                3 * np.arange(self.n_nodes, dtype=np.int64), self.pos3.astype(np.int64),
+                self.indptr.astype(np.int64), np.zeros(1, dtype=np.int64), self.nnz, 0)
+        return self._full_blocks
 
     @property
     def scatter(self) -> np.ndarray:
@@ -262,6 +273,61 @@ class HexAssembly:
         """Slices of at most ``chunk`` elements covering all elements."""
         for start in range(0, self.n_elements, self.chunk):
             yield slice(start, min(start + self.chunk, self.n_elements))
+
+
+@dataclass(frozen=True)
+class BlockScatter:
+    """Where the compiled kernel adds the element stiffness entries: straight into the
+    free-free block H_ff and the free-clamped block H_fc of the tangent, whose rows are
+    the free dofs and whose columns the free / clamped dofs, each in ascending order
+    (solver.nonlinear.FreeBlocks' layout). The clamps hold whole nodes, so both blocks
+    keep the pattern's dense 3×3 node blocks.
+
+    row (N,): the first row 3·(free node number) of each node in the blocks, −1 for a
+    clamped node (its rows are not assembled); pos3 (E, A, A): for node b in the row of
+    node a of element e, ≥ 0 the offset of its three columns in H_ff's row, else −1 −
+    the offset in H_fc's; indptr_ff / indptr_fc: the blocks' CSR row pointers; nnz_ff,
+    nnz_fc: their entries.
+    """
+
+    row: np.ndarray
+    pos3: np.ndarray
+    indptr_ff: np.ndarray
+    indptr_fc: np.ndarray
+    nnz_ff: int
+    nnz_fc: int
+
+
+def block_scatter(assembly: HexAssembly, order: np.ndarray, free: np.ndarray,
+                  indptr_ff: np.ndarray, indptr_fc: np.ndarray) -> BlockScatter:
+    """The :class:`BlockScatter` of ``assembly``'s pattern into the free blocks: order
+    (nnz,) the permutation that puts each entry of the pattern at its place in H_ff's
+    data (first), H_fc's (next) or after them (the clamped rows); free: the free dofs,
+    ascending (whole nodes); indptr_ff / indptr_fc: the blocks' row pointers.
+    ValueError when the blocks are not made of the pattern's node blocks."""
+    a = assembly
+    n_ff = int(indptr_ff[-1])
+    node_free = np.zeros(a.n_nodes, dtype=bool)
+    node_free[free[::3] // 3] = True
+    if free.size != 3 * int(node_free.sum()) or np.any(
+            free != (3 * np.flatnonzero(node_free)[:, None] + np.arange(3)).ravel()):
+        raise ValueError("the free dofs are not whole nodes")
+    row = np.full(a.n_nodes, -1, dtype=np.int64)
+    row[node_free] = 3 * np.arange(int(node_free.sum()))
+    ra = row[a.cells]  # (E, A)
+    full_rows = 3 * a.cells[:, :, None] + np.arange(3)  # (E, A, 3) rows in the pattern
+    target = order[a.indptr[full_rows][:, :, :, None] + a.pos3[:, :, None, :]]  # (E,A,3,A)
+    safe = np.where(ra >= 0, ra, 0)[:, :, None] + np.arange(3)  # (E, A, 3)
+    in_ff = target < n_ff
+    offset = np.where(in_ff, target - indptr_ff[safe][..., None],
+                      -1 - (target - n_ff - indptr_fc[safe][..., None]))
+    kept = ra >= 0
+    # the three rows of a node share their columns: one offset per (e, a, b)
+    if not np.all((offset == offset[:, :, :1])[kept]):
+        raise ValueError("the blocks' rows do not keep the pattern's node blocks")
+    pos3 = np.where(kept[:, :, None], offset[:, :, 0], 0).astype(np.int64)
+    return BlockScatter(row, np.ascontiguousarray(pos3), indptr_ff.astype(np.int64),
+                        indptr_fc.astype(np.int64), n_ff, int(indptr_fc[-1]))
 
 
 @dataclass

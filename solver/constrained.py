@@ -143,7 +143,7 @@ def constrained_minimum(
         r = g[f] + mu * d
         rn = float(np.linalg.norm(r))
         scale = _scale(g, blocks, controls)
-        h_ff, _ = blocks.split(model.hessian(x))
+        h_ff, _ = blocks.tangent(model, x)
         small_c = abs(c) <= 1e-12 * max(abs(offset) * dd, 1e-300) + 1e-14 * math.sqrt(dd)
         if small_c and (rn <= controls.tolerance * scale or rn <= _roundoff_level(h_ff, x)):
             if not curvature:

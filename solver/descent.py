@@ -88,7 +88,7 @@ def minimize_energy(
         if iterations >= controls.descent_iterations:
             return NewtonResult(x, False, iterations, "max_iterations", residuals, scale, e, g)
         if h_ff is None:
-            h_ff, _ = blocks.split(model.hessian(x))
+            h_ff, _ = blocks.tangent(model, x)
             if r <= _roundoff_level(h_ff, x):
                 return NewtonResult(x, True, iterations, "roundoff", residuals, scale, e, g)
             diag = np.abs(diagonal(h_ff))

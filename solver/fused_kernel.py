@@ -4,8 +4,10 @@ One numba function evaluates the condensed mixed neo-Hookean energy of
 ``solver.material`` element by element, fused over the quadrature points (pointwise
 kinematics, projected pressure, nodal forces, element stiffness), and adds each
 element's forces and stiffness straight into the global gradient and into ``csr.data``
-of the fixed sparsity pattern of ``solver.assembly.HexAssembly``: no element matrices
-are stored and no COO → CSR conversion or ``bincount`` runs per tangent.
+of the fixed sparsity pattern of ``solver.assembly.HexAssembly``, or of its free-free
+and free-clamped blocks (``solver.assembly.BlockScatter``, what the solvers use): no
+element matrices are stored and no COO → CSR conversion, ``bincount`` or split of the
+whole matrix runs per tangent.
 
 Parallel over elements (``numba.prange``) one colour at a time: elements of one colour
 share no node (``HexAssembly.colours``), so no two threads ever add into the same entry,
@@ -307,12 +309,14 @@ def _element(ue, G, dV, modes, minv, mu, bulk, level, geometric, fe, ke):
 
 @njit(parallel=True, cache=True, fastmath=_FASTMATH)
 def _assemble(u, cells, grad, dV, modes, mass_inv, mu, bulk, level, geometric,
-              colour_ptr, colour_elements, indptr, pos3, energy, max_pressure, admissible,
-              gradient, data):
+              colour_ptr, colour_elements, row, pos3, indptr_ff, indptr_fc, energy,
+              max_pressure, admissible, gradient, data_ff, data_fc):
     """All elements, colour by colour (grad (E, A, 3·Q), see _element): per-element
     energy / max |p_h| / admissible into the (E,) arrays; forces added into gradient
-    (n_dofs,) when level ≥ 1 and stiffnesses into data (nnz,) when level ≥ 2 (both
-    zeroed by the caller)."""
+    (n_dofs,) when level ≥ 1 and stiffnesses, when level ≥ 2, into the blocks of
+    ``solver.assembly.BlockScatter`` (row, pos3, indptr_ff, indptr_fc): H_ff's data_ff
+    and H_fc's data_fc (all zeroed by the caller; the whole matrix is the block of a
+    scatter with every node free)."""
     na = cells.shape[1]
     m3 = 3 * na
     for c in range(colour_ptr.size - 1):
@@ -332,21 +336,29 @@ def _assemble(u, cells, grad, dV, modes, mass_inv, mu, bulk, level, geometric,
             admissible[e] = ok
             if level >= 1:
                 for a in range(na):
-                    row = 3 * cells[e, a]
+                    r = 3 * cells[e, a]
                     for i in range(3):
-                        gradient[row + i] += fe[3 * a + i]
+                        gradient[r + i] += fe[3 * a + i]
             if level >= 2:
-                # entry ((a,i),(b,k)) sits at indptr[3 n_a + i] + 3·(position of n_b
-                # in n_a's row of the node pattern) + k
+                # entry ((a,i),(b,k)) sits at indptr[row(n_a) + i] + pos3[e, a, b] + k of
+                # its block (pos3 < 0: H_fc's, at −1 − pos3); a clamped node's rows are
+                # not assembled
                 for a in range(na):
-                    row = 3 * cells[e, a]
+                    ra = row[cells[e, a]]
+                    if ra < 0:
+                        continue
                     for i in range(3):
-                        base = indptr[row + i]
                         m = 3 * a + i
                         for bb in range(na):
-                            slot = base + pos3[e, a, bb]
-                            for k in range(3):
-                                data[slot + k] += ke[m, 3 * bb + k]
+                            p = pos3[e, a, bb]
+                            if p >= 0:
+                                slot = indptr_ff[ra + i] + p
+                                for k in range(3):
+                                    data_ff[slot + k] += ke[m, 3 * bb + k]
+                            else:
+                                slot = indptr_fc[ra + i] - 1 - p
+                                for k in range(3):
+                                    data_fc[slot + k] += ke[m, 3 * bb + k]
 
 
 def kernel_threads_in_use(threads: int) -> int:
@@ -356,7 +368,8 @@ def kernel_threads_in_use(threads: int) -> int:
 
 
 def evaluate(assembly, law, modes: np.ndarray, mass_inv: np.ndarray, u: np.ndarray,
-             level: int, pressure_geometric: bool = True, threads: int = 1) -> dict:
+             level: int, pressure_geometric: bool = True, threads: int = 1,
+             blocks=None) -> dict:
     """Energy (level 0), + gradient (1), + Hessian (2) of the rod at displacements u.
 
     assembly: ``solver.assembly.HexAssembly``; law: ``material.NeoHookean``; modes (Q,
@@ -364,6 +377,9 @@ def evaluate(assembly, law, modes: np.ndarray, mass_inv: np.ndarray, u: np.ndarr
     threads: numba threads for this call. Returns a dict with 'energy' (N·mm, inf when
     any quadrature point has J ≤ 0 or a non-finite value), 'admissible', 'max_pressure'
     (max |p_h|, MPa), and 'gradient' (n_dofs,) N, 'hessian' CSR N/mm by level.
+    blocks: a ``solver.assembly.BlockScatter``; with it, level 2 gives 'hessian_blocks'
+    = (data of H_ff, data of H_fc) (nnz_ff,), (nnz_fc,), assembled straight into the
+    free blocks, instead of 'hessian'.
     """
     a = assembly
     u = np.ascontiguousarray(u, dtype=float)
@@ -376,7 +392,9 @@ def evaluate(assembly, law, modes: np.ndarray, mass_inv: np.ndarray, u: np.ndarr
     max_pressure = np.empty(ne)
     admissible = np.empty(ne, dtype=np.bool_)
     gradient = np.zeros(a.n_dofs if level >= 1 else 0)
-    data = np.zeros(a.nnz if level >= 2 else 0)
+    scatter = a.full_blocks if blocks is None else blocks
+    data_ff = np.zeros(scatter.nnz_ff if level >= 2 else 0)
+    data_fc = np.zeros(scatter.nnz_fc if level >= 2 else 0)
     previous = numba.get_num_threads()
     numba.set_num_threads(kernel_threads_in_use(threads))
     # dynamic scheduling in chunks of elements: a thread that another process holds up
@@ -385,8 +403,9 @@ def evaluate(assembly, law, modes: np.ndarray, mass_inv: np.ndarray, u: np.ndarr
     try:
         _assemble(u, a.cells, grad, a.dV, modes, mass_inv, law.shear_modulus,
                   law.bulk_modulus, int(level), bool(pressure_geometric), a.colour_ptr,
-                  a.colour_elements, a.indptr, a.pos3, energy, max_pressure, admissible,
-                  gradient, data)
+                  a.colour_elements, scatter.row, scatter.pos3, scatter.indptr_ff,
+                  scatter.indptr_fc, energy, max_pressure, admissible, gradient, data_ff,
+                  data_fc)
     finally:
         numba.set_parallel_chunksize(chunk)
         numba.set_num_threads(previous)
@@ -396,6 +415,8 @@ def evaluate(assembly, law, modes: np.ndarray, mass_inv: np.ndarray, u: np.ndarr
            "admissible": ok, "max_pressure": float(max_pressure.max(initial=0.0))}
     if level >= 1:
         out["gradient"] = gradient
-    if level >= 2:
-        out["hessian"] = a.csr(data)
+    if level >= 2 and blocks is None:
+        out["hessian"] = a.csr(data_ff)
+    elif level >= 2:
+        out["hessian_blocks"] = (data_ff, data_fc)
     return out

@@ -129,6 +129,7 @@ class FERod:
         self.mass_inv = np.linalg.inv(mass)  # (E, P, P), 1/mm³
         self._cache_x = None
         self._cache = {}
+        self._block_scatter = None  # (FreeBlocks.layout_key, assembly.BlockScatter)
         self._stations = None  # section stations of mesh.rodgeometry, on first chirality
 
     # ------------------------------------------------------------------ states
@@ -246,11 +247,14 @@ class FERod:
         return [self.with_bulk_modulus(r * mu) for r in ratios]
 
     # ------------------------------------------------------------------ energy
-    def _evaluate(self, x: np.ndarray, level: int) -> dict:
-        """level 0: energy; 1: + gradient; 2: + Hessian. Cached on the last x."""
+    def _evaluate(self, x: np.ndarray, level: int, blocks=None) -> dict:
+        """level 0: energy; 1: + gradient; 2: + Hessian ('hessian', or with ``blocks``, a
+        ``solver.assembly.BlockScatter``, its free blocks' data 'hessian_blocks', see
+        :meth:`hessian_blocks`). Cached on the last x."""
         x = np.asarray(x, dtype=float)
         if self._cache_x is not None and np.array_equal(x, self._cache_x):
-            if self._cache.get("level", -1) >= level:
+            if self._cache.get("level", -1) >= level and (
+                    level < 2 or self._cache.get("blocks") is blocks):
                 return self._cache
         geometric = True
         if level >= 2 and self.tangent == "auto":
@@ -261,12 +265,14 @@ class FERod:
             geometric = small or self.near_equilibrium(x, self._evaluate(x, 1)["gradient"])
         if self.kernel == "numba":
             out = fused_kernel.evaluate(self.assembly, self.law, self.modes, self.mass_inv, x,
-                                        level, geometric, threads=self.threads)
+                                        level, geometric, threads=self.threads,
+                                        blocks=blocks)
         else:
             out = asm.evaluate_numpy(self.assembly, self.law, self.modes, self.mass_inv, x,
                                      level, geometric, map_chunks=self._map)
         if level >= 2:
             out["exact_hessian"] = geometric
+            out["blocks"] = blocks
         self._cache_x = x.copy()
         self._cache = out
         return out
@@ -300,6 +306,28 @@ class FERod:
         """d²Π/du², symmetric CSR (n_dofs, n_dofs) N/mm, fixed sparsity pattern (with
         tangent='auto', without the pressure's geometric stiffness far from equilibrium)."""
         return self._evaluate(x, 2)["hessian"]
+
+    def hessian_blocks(self, x: np.ndarray, free_blocks) -> tuple[np.ndarray, np.ndarray]:
+        """The data of H_ff and H_fc of :meth:`hessian` at x, in the layout of
+        ``free_blocks`` (a solver.nonlinear.FreeBlocks that has split this rod's
+        Hessian), added there by the compiled kernel itself: the same numbers as the
+        split, without its two gathers of the whole matrix (52 ms a tangent on the
+        default mesh, ~5 % of a Newton iteration). The numpy kernel assembles the whole
+        matrix and splits it."""
+        if self.kernel != "numba":
+            h_ff, h_fc = free_blocks.split(self.hessian(x))
+            return h_ff.data, h_fc.data
+        scatter = self._block_scatter
+        if scatter is None or scatter[0] is not free_blocks.layout_key:
+            a = self.assembly
+            if not free_blocks.maps_pattern(a.indptr, a.indices):
+                raise ValueError("free_blocks has mapped another pattern than this rod's")
+            order, (ff_indptr, fc_indptr) = free_blocks.entry_order(), free_blocks.indptrs
+            scatter = (free_blocks.layout_key,
+                       asm.block_scatter(self.assembly, order, free_blocks.free,
+                                         ff_indptr, fc_indptr))
+            self._block_scatter = scatter
+        return self._evaluate(x, 2, scatter[1])["hessian_blocks"]
 
     def energy_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         r = self._evaluate(x, 1)

@@ -115,7 +115,7 @@ def newton_solve(
             return result(False, "max_iterations")
         if _diverging(residuals, scale, controls):
             return result(False, "diverging")
-        h_ff, _ = blocks.split(model.hessian(x))
+        h_ff, _ = blocks.tangent(model, x)
         if r <= _roundoff_level(h_ff, x):
             return result(True, "roundoff")
         iterations += 1

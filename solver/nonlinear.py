@@ -122,6 +122,9 @@ class FreeBlocks:
     The models' Hessians keep one sparsity pattern, so the positions of H_ff and H_fc in
     H.data are computed once (by extracting a matrix whose data are the entry numbers)
     and every later split is two gathers. A changed pattern is detected and re-mapped.
+    A model that assembles straight into the blocks (``hessian_blocks(x, blocks)``, the
+    FE rod's compiled kernel) is asked for them by :meth:`tangent` once its pattern is
+    mapped: no gathers at all.
     """
 
     def __init__(self, n_dofs: int, clamped: np.ndarray):
@@ -132,6 +135,7 @@ class FreeBlocks:
         self.clamped = np.flatnonzero(~mask)
         self._pattern = None  # the KnownPattern of the mapped H
         self._maps = None
+        self.layout_key = None  # a new object for every mapping (see hessian_blocks)
 
     def _build(self, h: sp.csr_matrix) -> None:
         numbered = sp.csr_matrix(
@@ -148,6 +152,7 @@ class FreeBlocks:
                          shape, on_diagonal))
         self._pattern = KnownPattern(h)
         self._maps = maps
+        self.layout_key = object()
 
     def split(self, h: sp.spmatrix) -> tuple[sp.csr_matrix, sp.csr_matrix]:
         """(H_ff, H_fc) of the full tangent ``h``. Every split of one pattern shares
@@ -162,6 +167,40 @@ class FreeBlocks:
         for take, indices, indptr, shape, on_diagonal in self._maps:
             out.append(csr_on_pattern(gather(h.data, take), indptr, indices, shape,
                                       on_diagonal))
+        return out[0], out[1]
+
+
+    def maps_pattern(self, indptr: np.ndarray, indices: np.ndarray) -> bool:
+        """Is (indptr, indices) the pattern these blocks have mapped?"""
+        return self._pattern is not None and self._pattern.matches_arrays(indptr, indices)
+
+    @property
+    def indptrs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The row pointers of the mapped H_ff and H_fc."""
+        return self._maps[0][2], self._maps[1][2]
+
+    def entry_order(self) -> np.ndarray:
+        """The permutation (nnz,) of the mapped pattern's entries that puts H_ff's first
+        (in its CSR order), then H_fc's, then the clamped rows'."""
+        take_ff, take_fc = self._maps[0][0], self._maps[1][0]
+        order = np.full(self._pattern.indices.size, -1, dtype=np.int64)
+        order[take_ff] = np.arange(take_ff.size)
+        order[take_fc] = take_ff.size + np.arange(take_fc.size)
+        rest = order < 0
+        order[rest] = take_ff.size + take_fc.size + np.arange(int(rest.sum()))
+        return order
+
+    def tangent(self, model, x: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """(H_ff, H_fc) of ``model``'s Hessian at x: the numbers of
+        ``split(model.hessian(x))``, assembled straight into the blocks where the model
+        can (``hessian_blocks``; after a first split has mapped its pattern)."""
+        assemble = getattr(model, "hessian_blocks", None)
+        if assemble is None or self._maps is None:
+            return self.split(model.hessian(x))
+        out = []
+        for (_, indices, indptr, shape, on_diagonal), data in zip(
+                self._maps, assemble(x, self), strict=True):
+            out.append(csr_on_pattern(data, indptr, indices, shape, on_diagonal))
         return out[0], out[1]
 
 
@@ -241,7 +280,7 @@ def residual_resolution(model, x: np.ndarray, blocks: FreeBlocks,
     forces (see _roundoff_level). A state whose residual is below it is an equilibrium
     as far as any solver here can tell."""
     g = np.asarray(model.gradient(x), dtype=float)
-    h_ff, _ = blocks.split(model.hessian(x))
+    h_ff, _ = blocks.tangent(model, x)
     return max(controls.tolerance * _scale(g, blocks, controls), _roundoff_level(h_ff, x))
 
 

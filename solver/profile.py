@@ -69,19 +69,21 @@ def merged(profiles: Iterable[dict]) -> dict[str, dict[str, float]]:
 
 
 def profile_evaluations(model, profile: Profile) -> None:
-    """Time the evaluations of ``model`` (an FERod: ``_evaluate(x, level)`` cached on
-    the last x) and of the softer copies it hands to a snap (``with_bulk_modulus``)
+    """Time the evaluations of ``model`` (an FERod: ``_evaluate(x, level[, blocks])``
+    cached on the last x) and of the softer copies it hands to a snap (``with_bulk_modulus``)
     under energy/gradient/tangent; cache hits are not counted."""
     evaluate = model._evaluate
 
-    def timed_evaluate(x, level):
+    def timed_evaluate(x, level, blocks=None):
         cached = model._cache_x
         hit = (cached is not None and model._cache.get("level", -1) >= level
+               and (level < 2 or model._cache.get("blocks") is blocks)
                and cached.shape == x.shape and (cached == x).all())
+        args = (x, level) if blocks is None else (x, level, blocks)
         if hit:
-            return evaluate(x, level)
+            return evaluate(*args)
         with profile.timed(_LEVELS[level]):
-            return evaluate(x, level)
+            return evaluate(*args)
 
     model._evaluate = timed_evaluate
     with_bulk_modulus = getattr(model, "with_bulk_modulus", None)

@@ -95,12 +95,16 @@ class KnownPattern:
 
     def matches(self, a: sp.csr_matrix) -> bool:
         """Has ``a`` this pattern?"""
-        if a.indptr is self._given[0] and a.indices is self._given[1]:
+        return self.matches_arrays(a.indptr, a.indices)
+
+    def matches_arrays(self, indptr: np.ndarray, indices: np.ndarray) -> bool:
+        """Is (indptr, indices) this pattern?"""
+        if indptr is self._given[0] and indices is self._given[1]:
             return True
-        return (self.indptr.shape == a.indptr.shape
-                and self.indices.shape == a.indices.shape
-                and np.array_equal(self.indptr, a.indptr)
-                and np.array_equal(self.indices, a.indices))
+        return (self.indptr.shape == indptr.shape
+                and self.indices.shape == indices.shape
+                and np.array_equal(self.indptr, indptr)
+                and np.array_equal(self.indices, indices))
 
 
 def as_csr(matrix: sp.spmatrix) -> sp.csr_matrix:

@@ -189,7 +189,7 @@ def linearise(
     eigenpairs start from its eigenvectors (:func:`ritz_eigenpairs`) where the factor's
     inertia shows H_ff positive definite, up to RITZ_REFRESH states in a row; else, and
     where they do not converge, ARPACK's Lanczos (:func:`lowest_eigenpairs`)."""
-    h_ff, h_fc = blocks.split(model.hessian(x))
+    h_ff, h_fc = blocks.tangent(model, x)
     try:
         factor = factorize(h_ff, linear_solver)
     except (RuntimeError, ValueError, np.linalg.LinAlgError):

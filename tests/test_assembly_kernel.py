@@ -189,3 +189,32 @@ def test_fe_rod_uses_the_kernel_and_keeps_the_reference(rod, state):
     assert _max_rel(g, g_ref) <= ROUND_OFF and _max_rel(h, h_ref) <= ROUND_OFF
     with pytest.raises(ValueError, match="allowed 'numba', 'numpy'"):
         FERod(rod.rod_mesh, GEOMETRY, Material(), kernel="fortran")
+
+
+def test_tangent_assembled_into_the_free_blocks_equals_the_split(rod, state):
+    """FreeBlocks.tangent on the FE rod: after the first split has mapped the pattern,
+    the kernel adds the entries straight into H_ff and H_fc (no whole matrix is
+    assembled: ``hessian`` is not called), and the blocks hold the split's numbers
+    bit for bit (each entry receives its element contributions in the same order either
+    way), on the blocks' own index arrays."""
+    from solver.nonlinear import FreeBlocks
+
+    blocks = FreeBlocks(rod.n_dofs, rod.clamped)
+    whole = rod.hessian
+    first = blocks.tangent(rod, state)  # maps the pattern from a whole Hessian
+    calls = []
+    rod.hessian = lambda x: calls.append(x) or whole(x)
+    try:
+        for u in (state, 1.5 * state):  # the second through the cached scatter
+            h_ff, h_fc = blocks.tangent(rod, u)
+            split_ff, split_fc = blocks.split(whole(u))
+            assert np.array_equal(h_ff.data, split_ff.data)
+            assert np.array_equal(h_fc.data, split_fc.data)
+            assert h_ff.indices is split_ff.indices and h_fc.indptr is split_fc.indptr
+    finally:
+        del rod.hessian
+    assert not calls
+    assert np.array_equal(first[0].data, blocks.split(whole(state))[0].data)
+    free, clamped = blocks.free, blocks.clamped
+    dense = whole(state).toarray()
+    assert np.array_equal(first[1].toarray(), dense[np.ix_(free, clamped)])
