@@ -369,7 +369,7 @@ def kernel_threads_in_use(threads: int) -> int:
 
 def evaluate(assembly, law, modes: np.ndarray, mass_inv: np.ndarray, u: np.ndarray,
              level: int, pressure_geometric: bool = True, threads: int = 1,
-             blocks=None) -> dict:
+             blocks=None, zeros=np.zeros) -> dict:
     """Energy (level 0), + gradient (1), + Hessian (2) of the rod at displacements u.
 
     assembly: ``solver.assembly.HexAssembly``; law: ``material.NeoHookean``; modes (Q,
@@ -379,7 +379,8 @@ def evaluate(assembly, law, modes: np.ndarray, mass_inv: np.ndarray, u: np.ndarr
     (max |p_h|, MPa), and 'gradient' (n_dofs,) N, 'hessian' CSR N/mm by level.
     blocks: a ``solver.assembly.BlockScatter``; with it, level 2 gives 'hessian_blocks'
     = (data of H_ff, data of H_fc) (nnz_ff,), (nnz_fc,), assembled straight into the
-    free blocks, instead of 'hessian'.
+    free blocks, instead of 'hessian'. zeros: makes the zeroed array of the tangent's
+    entries (``solver.buffers.BufferPool.zeros``, to reuse one).
     """
     a = assembly
     u = np.ascontiguousarray(u, dtype=float)
@@ -393,7 +394,7 @@ def evaluate(assembly, law, modes: np.ndarray, mass_inv: np.ndarray, u: np.ndarr
     admissible = np.empty(ne, dtype=np.bool_)
     gradient = np.zeros(a.n_dofs if level >= 1 else 0)
     scatter = a.full_blocks if blocks is None else blocks
-    data_ff = np.zeros(scatter.nnz_ff if level >= 2 else 0)
+    data_ff = zeros(scatter.nnz_ff) if level >= 2 else np.zeros(0)
     data_fc = np.zeros(scatter.nnz_fc if level >= 2 else 0)
     previous = numba.get_num_threads()
     numba.set_num_threads(kernel_threads_in_use(threads))

@@ -53,6 +53,7 @@ import scipy.sparse as sp
 from solver import assembly as asm
 from solver import chart, fused_kernel
 from solver import material as mat
+from solver.buffers import BufferPool
 from solver.model import Chirality, Loads
 
 __all__ = ["FERod"]
@@ -130,6 +131,9 @@ class FERod:
         self._cache_x = None
         self._cache = {}
         self._block_scatter = None  # (FreeBlocks.layout_key, assembly.BlockScatter)
+        # the tangents' entry arrays, reused once no matrix holds them (solver.buffers);
+        # the softer copies of a snap share it
+        self._buffers = BufferPool()
         self._stations = None  # section stations of mesh.rodgeometry, on first chirality
 
     # ------------------------------------------------------------------ states
@@ -266,7 +270,7 @@ class FERod:
         if self.kernel == "numba":
             out = fused_kernel.evaluate(self.assembly, self.law, self.modes, self.mass_inv, x,
                                         level, geometric, threads=self.threads,
-                                        blocks=blocks)
+                                        blocks=blocks, zeros=self._buffers.zeros)
         else:
             out = asm.evaluate_numpy(self.assembly, self.law, self.modes, self.mass_inv, x,
                                      level, geometric, map_chunks=self._map)

@@ -25,6 +25,7 @@ from solver.banded import (
     narrow,
     row_of_entries,
 )
+from solver.buffers import BufferPool
 from solver.factor import Factor
 from solver.sparse_pattern import KnownPattern, as_csr, gather
 
@@ -256,7 +257,8 @@ class PardisoLDLT:
             for old in self._patterns[self.PATTERNS:]:
                 old.release()
             del self._patterns[self.PATTERNS:]
-        return pattern.factorize(gather(a.data, pattern.upper))
+        return pattern.factorize(gather(a.data, pattern.upper,
+                                        pattern.buffers.empty(pattern.upper.size)))
 
 
 def _symmetric(a: sp.csr_matrix) -> bool:
@@ -280,6 +282,9 @@ class _PardisoPattern:
         self.pattern = KnownPattern(a)
         rows = row_of_entries(a)
         self.upper = np.flatnonzero(a.indices >= rows)
+        # the upper triangles factorised (the slots' and the live factors' data), reused
+        # once no factor holds them (solver.buffers)
+        self.buffers = BufferPool(keep=slots + 2)
         upper = sp.csr_matrix((a.data[self.upper], a.indices[self.upper],
                                np.concatenate([[0], np.cumsum(np.bincount(
                                    rows[self.upper], minlength=a.shape[0]))])),

@@ -36,13 +36,18 @@ def _gather(source, index, out):
 PARALLEL_GATHER_MIN = 1 << 20
 
 
-def gather(source: np.ndarray, index: np.ndarray) -> np.ndarray:
+def gather(source: np.ndarray, index: np.ndarray, out: np.ndarray | None = None
+           ) -> np.ndarray:
     """``source[index]`` for a 1-D float array and an integer index array: on numba's
     threads from PARALLEL_GATHER_MIN entries on, else numpy's fancy indexing (a copy,
-    bit for bit the same either way)."""
+    bit for bit the same either way); into ``out`` (index.size,) when given."""
     if index.size < PARALLEL_GATHER_MIN:
-        return source[index]
-    out = np.empty(index.size, dtype=source.dtype)
+        if out is None:
+            return source[index]
+        np.take(source, index, out=out)
+        return out
+    if out is None:
+        out = np.empty(index.size, dtype=source.dtype)
     _gather(np.ascontiguousarray(source), np.ascontiguousarray(index), out)
     return out
 
