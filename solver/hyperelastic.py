@@ -315,9 +315,9 @@ class FERod:
         """The data of H_ff and H_fc of :meth:`hessian` at x, in the layout of
         ``free_blocks`` (a solver.nonlinear.FreeBlocks that has split this rod's
         Hessian), added there by the compiled kernel itself: the same numbers as the
-        split, without its two gathers of the whole matrix (52 ms a tangent on the
-        default mesh, ~5 % of a Newton iteration). The numpy kernel assembles the whole
-        matrix and splits it."""
+        split, without the whole matrix and its two gathers (on the default mesh 0.313
+        against 0.427 s a tangent on one thread, 0.189 against 0.227 s on two). The
+        numpy kernel assembles the whole matrix and splits it."""
         if self.kernel != "numba":
             h_ff, h_fc = free_blocks.split(self.hessian(x))
             return h_ff.data, h_fc.data

@@ -169,7 +169,6 @@ class FreeBlocks:
                                       on_diagonal))
         return out[0], out[1]
 
-
     def maps_pattern(self, indptr: np.ndarray, indices: np.ndarray) -> bool:
         """Is (indptr, indices) the pattern these blocks have mapped?"""
         return self._pattern is not None and self._pattern.matches_arrays(indptr, indices)
