@@ -4,6 +4,10 @@
         Energy, gradient, tangent per call: the numpy reference kernel, the compiled one
         (1, 2 threads), FElupe; the kernel's compile time; one Newton iteration old/new.
     python benchmarks/newton.py linear        # one factorise+solve per sparse solver
+    python benchmarks/newton.py buffers [--rounds 10]
+        A fresh array of the tangent's size against a reused one (numpy's huge pages on
+        and off), then the tangent (into the free blocks) and its PARDISO factorisation
+        with and without solver.buffers' pools, interleaved, three results held.
     python benchmarks/newton.py floor         # Newton's residual floor at K = 5000 μ
     python benchmarks/newton.py convergence   # M, T at (n0, 0.82 L) on 3+ meshes
     python benchmarks/newton.py creep CASE_DIR CHECKPOINT [--angle 1e-3] [--modes 4]
@@ -701,6 +705,76 @@ def bench_variants(args):
               f"{wall:8.1f}", flush=True)
 
 
+def bench_buffers(args):
+    """What a fresh 105 MB array costs against a pooled one (solver/buffers.py)."""
+    from numpy._core import multiarray
+
+    from solver.buffers import BufferPool
+    from solver.linear import DirectSolver
+    from solver.nonlinear import FreeBlocks
+
+    case, rod, *_ = paper_rod()
+    blocks = FreeBlocks(rod.n_dofs, rod.clamped)
+    x = rod.clamp_values(case.geometry.coils - 0.01, case.geometry.z0 * 1.01)
+    u = rod.natural_state()
+    u[rod.clamped] = x
+    h_ff, _ = blocks.tangent(rod, u)
+    size = h_ff.nnz
+    print(f"default mesh: {rod.n_dofs} dofs, H_ff {size} entries "
+          f"({8 * size / 1e6:.0f} MB)  [{_load()}]")
+
+    def per_pass(make):
+        held = []
+        t0, w = os.times(), time.perf_counter()
+        for _ in range(args.rounds):
+            a = make()
+            a += 1.0  # written once, as the kernel writes a tangent
+            held = [*held[-2:], a]
+        t1 = os.times()
+        n = args.rounds
+        return ((time.perf_counter() - w) / n, (t1.user - t0.user) / n,
+                (t1.system - t0.system) / n)
+
+    kept = np.zeros(size)
+
+    def reused():
+        kept.fill(0.0)
+        return kept
+
+    for huge in (True, False):
+        multiarray._set_madvise_hugepage(huge)
+        wall, user, system = per_pass(lambda: np.zeros(size))
+        print(f"fresh np.zeros, huge pages {'on ' if huge else 'off'}: wall {wall:.4f} s, "
+              f"user {user:.4f} s, system {system:.4f} s a pass")
+    multiarray._set_madvise_hugepage(True)
+    wall, user, system = per_pass(reused)
+    print(f"one array zeroed again:          wall {wall:.4f} s, user {user:.4f} s, "
+          f"system {system:.4f} s a pass")
+    solver = DirectSolver("auto")
+    solver.factorize(h_ff)
+    pattern = solver._pardiso._patterns[0] if solver._pardiso is not None else None
+    pools = {"pooled": (BufferPool(), BufferPool(keep=5)),
+             "fresh": (BufferPool(min_size=1 << 62), BufferPool(keep=5, min_size=1 << 62))}
+    times = {(what, name): [] for what in ("tangent", "factorisation") for name in pools}
+    held = []
+    for _ in range(args.rounds):
+        for name, (tangents, uppers) in pools.items():
+            rod._buffers = tangents
+            if pattern is not None:
+                pattern.buffers = uppers
+            rod._cache_x = None
+            rod.gradient(u)  # Newton has the gradient pass; the tangent is timed alone
+            w = time.perf_counter()
+            h = blocks.tangent(rod, u)
+            times["tangent", name].append(time.perf_counter() - w)
+            w = time.perf_counter()
+            factor = solver.factorize(h[0])
+            times["factorisation", name].append(time.perf_counter() - w)
+            held = [*held[-2:], (h, factor)]  # a path holds a few states' tangents
+    for (what, name), t in times.items():
+        print(f"{what:>13}, {name}: median {np.median(t):.4f} s of {len(t)}  [{_load()}]")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="what", required=True)
@@ -708,6 +782,8 @@ def main(argv=None):
     asb.add_argument("--rounds", type=int, default=5, help="timed rounds per variant")
     asb.add_argument("--felupe-rounds", type=int, default=3, help="timed rounds of FElupe")
     sub.add_parser("linear")
+    bu = sub.add_parser("buffers")
+    bu.add_argument("--rounds", type=int, default=10, help="interleaved rounds")
     fl = sub.add_parser("floor")
     fl.add_argument("--per-coil", type=int, default=12)
     fl.add_argument("--iterations", type=int, default=9)
@@ -735,7 +811,8 @@ def main(argv=None):
     va.add_argument("checkpoint", type=Path)
     va.add_argument("--steps", type=int, default=10, help="converged steps per variant")
     args = p.parse_args(argv)
-    {"assembly": bench_assembly, "linear": bench_linear, "floor": bench_floor,
+    {"assembly": bench_assembly, "linear": bench_linear, "buffers": bench_buffers,
+     "floor": bench_floor,
      "convergence": bench_convergence, "creep": bench_creep,
      "variants": bench_variants}[args.what](args)
 
