@@ -3,9 +3,9 @@ upper triangle PARDISO factorises.
 
 Each Newton iteration on the default mesh makes a 105 MB array for the tangent's
 entries and a 52 MB one for PARDISO's upper triangle. A fresh array of that size is
-mapped by the kernel page by page as it is first written: on this project's machines
-29–59 ms for 105 MB with transparent huge pages and 130–150 ms without, against
-11–14 ms to zero one that is already mapped (`python benchmarks/newton.py buffers`).
+mapped by the kernel page by page as it is first written: 0.077 s for 105 MB with
+transparent huge pages and 0.115 s without, against 0.018 s to zero one that is
+already mapped (`python benchmarks/newton.py buffers`, on a quiet 2-core machine).
 So the arrays are kept and handed out again, once nothing outside the pool holds them.
 
 Whether anything does is read from the array's reference count (CPython): a matrix
@@ -21,7 +21,6 @@ import sys
 import numpy as np
 
 __all__ = ["BufferPool"]
-
 
 
 def _references_when_free() -> int:
