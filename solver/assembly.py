@@ -217,8 +217,9 @@ class HexAssembly:
         node free, the whole matrix its free-free block."""
         if self._full_blocks is None:
             self._full_blocks = BlockScatter(
-                3 * np.arange(self.n_nodes, dtype=np.int64), self.pos3.astype(np.int64),
-                self.indptr.astype(np.int64), np.zeros(1, dtype=np.int64), self.nnz, 0)
+                3 * np.arange(self.n_nodes, dtype=np.int64),
+                self.pos3.astype(np.int32, copy=False), self.indptr.astype(np.int64),
+                np.zeros(1, dtype=np.int64), self.nnz, 0)
         return self._full_blocks
 
     @property
@@ -325,7 +326,9 @@ def block_scatter(assembly: HexAssembly, order: np.ndarray, free: np.ndarray,
     # the three rows of a node share their columns: one offset per (e, a, b)
     if not np.all((offset == offset[:, :, :1])[kept]):
         raise ValueError("the blocks' rows do not keep the pattern's node blocks")
-    pos3 = np.where(kept[:, :, None], offset[:, :, 0], 0).astype(np.int64)
+    # int32 as the pattern's own pos3 (an offset within one row): the kernel reads one
+    # per node pair, and a single dtype keeps it one compiled specialisation
+    pos3 = np.where(kept[:, :, None], offset[:, :, 0], 0).astype(np.int32)
     return BlockScatter(row, np.ascontiguousarray(pos3), indptr_ff.astype(np.int64),
                         indptr_fc.astype(np.int64), n_ff, int(indptr_fc[-1]))
 
