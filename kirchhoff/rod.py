@@ -282,6 +282,7 @@ class KirchhoffRod:
                           self.stiffness.twisting])
         self._strain_stiffness = stiff[None, :] / self.voronoi_lengths[:, None]  # (N−1, 3)
         self._cache = None
+        self._chirality = None  # (x, Chirality) of the last chirality(x)
 
     # -- helpers on states
     def _stencil_arrays(self, x):
@@ -475,9 +476,17 @@ class KirchhoffRod:
         with them and 0.464 without, the biphasic model's 0.535."""
         from mesh.rodgeometry import clamped_rod_chirality
 
+        # the last answer is kept: the follower asks it of each state up to three times
+        # (its step's branch check, the state's output, the next step's check)
+        x = np.asarray(x, dtype=float)
+        last = self._chirality
+        if last is not None and np.array_equal(x, last[0]):
+            return last[1]
         coil = self.length / max(abs(self.geometry.coils), 1.0)
-        return clamped_rod_chirality(self.s, self.centerline(x), self.geometry.chirality,
-                                     self.length, coil)
+        result = clamped_rod_chirality(self.s, self.centerline(x), self.geometry.chirality,
+                                       self.length, coil)
+        self._chirality = (x.copy(), result)
+        return result
 
     # -- the solvers' update (optional ClampedModel extension, solver/model.py)
     def retract(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:

@@ -677,3 +677,18 @@ def test_a_constrained_minimum_on_the_rod_uses_the_bordered_banded_solve():
     assert found["auto", "methods"] == {"bordered-banded"}
     assert found["superlu", "methods"] == {"superlu"}
     assert np.abs(found["auto"].x - found["superlu"].x).max() < 1e-8
+
+
+def test_chirality_answer_follows_the_state_changed_in_place():
+    """chirality(x) keeps its last answer (the follower asks it of each state up to three
+    times): a state mirrored in place, the same array object, must get the mirrored
+    handedness, and asking again of the same values the same answer."""
+    rod = _short_helix()
+    x = np.array(rod.natural_state(), dtype=float)
+    first = rod.chirality(x)
+    assert first.alpha == pytest.approx(1.0)
+    assert rod.chirality(x.copy()) is first  # the same values: the kept answer
+    x[rod._pos[:, 1]] *= -1.0  # the helix mirrored in y: the other handedness
+    mirrored = rod.chirality(x)
+    assert mirrored.alpha == pytest.approx(0.0)
+    assert rod.chirality(np.array(rod.natural_state(), dtype=float)).alpha == pytest.approx(1.0)
