@@ -53,6 +53,12 @@ class ProgressBar:
     initial : float
         Fraction already done when the bar starts (a resumed run), in [0, 1]: the rate
         and the time left count from there.
+
+    The rate is the average since the bar started, not tqdm's moving average of the
+    last updates: next to a critical point the path advances by 1e-4 of itself in
+    minutes (the bisection towards it, then the snap's descent), and the moving average
+    of those minutes put the time left of a default-mesh solve at 13 h when half of it
+    had taken 55 min.
     enabled : bool
         False: nothing is shown.
     """
@@ -64,7 +70,8 @@ class ProgressBar:
         cls = _TerminalBar if tty else _LineBar
         self._bar = cls(total=100.0, initial=100.0 * _clip(initial), desc=label, file=stream,
                         unit="%", bar_format=BAR_FORMAT, mininterval=0.1 if tty else every,
-                        miniters=0, dynamic_ncols=tty, leave=tty, disable=not enabled)
+                        miniters=0, dynamic_ncols=tty, leave=tty, disable=not enabled,
+                        smoothing=0.0)
         self._tty = tty
 
     def update(self, fraction: float, **values) -> None:

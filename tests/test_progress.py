@@ -41,3 +41,33 @@ def test_a_disabled_bar_writes_nothing():
     bar.update(0.5, step=1)
     bar.close()
     assert log.getvalue() == ""
+
+
+class _Clock:
+    """A settable clock for tqdm's timing (its ``_time``), seconds."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_the_time_left_is_the_average_rate_not_the_last_minutes():
+    """Half the path evenly in 100 s, then 0.1 % of it in 1 000 s (a bisection towards a
+    critical point): the time left is the whole run's pace, 1 100 s / 50.1 % × 49.9 %
+    ≈ 18 min, not the last interval's (0.1 % a 1 000 s: ~5 days)."""
+    log = io.StringIO()
+    bar = ProgressBar("solve", stream=log, every=0.0)
+    clock = _Clock()
+    tq = bar._bar
+    tq._time = clock
+    tq.start_t = tq.last_print_t = 0.0
+    for k in range(1, 6):
+        clock.t = 20.0 * k
+        bar.update(0.1 * k, step=k)
+    for k in range(1, 11):
+        clock.t = 100.0 + 100.0 * k
+        bar.update(0.5 + 1e-4 * k, step=5 + k)
+    last = log.getvalue().splitlines()[-1]
+    assert "50.1%" in last and "18:20<18:15" in last, last
