@@ -42,6 +42,12 @@ class ProgressBar:
     a line is printed at most every ``every`` seconds, and the last state once more at
     :meth:`close`.
 
+    The rate, and the time left from it, is the average since the bar started, not
+    tqdm's moving average of the last updates: next to a critical point the path
+    advances by 1e-4 of itself in minutes (the bisection towards it, then the snap's
+    descent), and the moving average of those minutes put the time left of a
+    default-mesh solve at 13 h when half of it had taken 55 min.
+
     Parameters
     ----------
     label : str
@@ -53,12 +59,6 @@ class ProgressBar:
     initial : float
         Fraction already done when the bar starts (a resumed run), in [0, 1]: the rate
         and the time left count from there.
-
-    The rate is the average since the bar started, not tqdm's moving average of the
-    last updates: next to a critical point the path advances by 1e-4 of itself in
-    minutes (the bisection towards it, then the snap's descent), and the moving average
-    of those minutes put the time left of a default-mesh solve at 13 h when half of it
-    had taken 55 min.
     enabled : bool
         False: nothing is shown.
     """
