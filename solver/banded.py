@@ -106,7 +106,9 @@ def banded_lu(data: np.ndarray, layout: BandLayout) -> Factor:
                     raise ValueError(f"dpbtrs: illegal argument {-info_s}")
                 return x
 
-            return Factor("banded-cholesky", solve_cholesky, (n, n))
+            # a Cholesky that succeeds proves the matrix positive definite: no negative
+            # pivots, the inertia the eigen-solvers' block start needs (stability.py)
+            return Factor("banded-cholesky", solve_cholesky, (n, n), 0)
     ab = np.zeros((2 * kl + ku + 1, n))
     ab.ravel()[layout.flat] = data
     lu, piv, info = lapack.dgbtrf(ab, kl, ku, overwrite_ab=1)

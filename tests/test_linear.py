@@ -276,6 +276,12 @@ def test_symmetric_definite_banded_matrices_get_the_banded_cholesky():
         for factor in (factorize(a, "auto"), solver.factorize(a)):
             assert factor.method == method
             assert np.abs(a @ factor.solve(b) - b).max() < 1e-12 * np.abs(b).max() * 10
+            # a Cholesky that succeeded proves the matrix definite: no negative pivots,
+            # which the eigen-solvers' block start of the next state asks for
+            # (solver.stability.linearise); the LU does not know its inertia
+            assert factor.negative_pivots == (0 if method == "banded-cholesky" else None)
+            block = rng.standard_normal((300, 6))  # the block start's solves
+            assert np.abs(a @ factor.solve(block) - block).max() < 1e-11 * np.abs(block).max()
 
 
 def _row_of(a):
