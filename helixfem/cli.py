@@ -260,7 +260,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"helixfem: error: {msg}", file=sys.stderr)
         return EXIT_IO
     except KeyboardInterrupt:
-        print("\nhelixfem: interrupted; converged steps are saved (continue with --resume)",
+        again = ("run the same sweep again: finished variants are skipped, interrupted "
+                 "ones resume" if args.command == "sweep" else "continue with --resume")
+        print(f"\nhelixfem: interrupted; converged steps are saved ({again})",
               file=sys.stderr)
         return EXIT_INTERRUPTED
     if code == 0:

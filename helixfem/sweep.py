@@ -37,6 +37,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from casemodel.case import CaseError
+from casemodel.layout import CaseDir
 from helixfem.lock import case_lock
 from helixfem.sweep_spec import STAGES, TRAJECTORY_KEYS, Sweep, Variant, load_sweep
 from helixfem.sweep_task import adopt_marker, marker_status, run_variant, write_case_toml
@@ -219,6 +220,9 @@ def sweep_rows(sweep: Sweep, results: dict[str, dict], finished: dict[str, dict]
             error, summary, seconds = r["error"], r.get("summary", {}), r.get("seconds", {})
         else:
             status, error, summary, seconds = "not run", "", {}, {}
+            reached = _interrupted_at(sweep.output / v.name, v.hash, sweep.stages)
+            if reached:
+                status, error = "interrupted", f"{reached}; the sweep resumes it"
         row.update(status=status, error=error, case_hash=v.hash[:12],
                    seconds=round(sum(seconds.values()), 3))
         row.update(summary)
@@ -230,6 +234,23 @@ def sweep_rows(sweep: Sweep, results: dict[str, dict], finished: dict[str, dict]
                     row[f"{model}_minus_boundary"] = zm - zb
         rows.append(row)
     return rows
+
+
+def _interrupted_at(case_dir: Path, case_hash: str, stages) -> str:
+    """'solve stopped at state K (n = …)' for a variant of these physics whose solve
+    saved a checkpoint and did not finish (a sweep stopped by Ctrl-C or kill), else ''."""
+    layout = CaseDir(Path(case_dir))
+    status, _ = marker_status(layout.root, case_hash, stages)
+    if status != "partial" or not layout.checkpoint.exists():
+        return ""
+    try:
+        with layout.history.open(encoding="utf-8", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        last = rows[-1]
+        return (f"solve stopped at state {int(float(last['step']))} "
+                f"(n = {float(last['n']):.5g})")
+    except (OSError, KeyError, IndexError, TypeError, ValueError):
+        return "solve stopped at its last saved state"
 
 
 def _columns(rows: list[dict], first: list[str]) -> list[str]:
@@ -364,8 +385,9 @@ def _run_locked(sweep: Sweep, scheduler: str | None, workers: int, say: Say,
             with _dask_client(scheduler, workers, say) as client:
                 _run_tasks(client, tasks, say, results)
         except KeyboardInterrupt:
-            # What finished is gathered all the same; the rest is 'not run' and runs (a
-            # solve resumes) when the sweep is started again.
+            # What finished is gathered all the same; the rest is 'interrupted' (a solve
+            # that saved states: it resumes) or 'not run', and runs when the sweep is
+            # started again.
             write_sweep_outputs(sweep, sweep_rows(sweep, results, finished), say)
             raise
     else:

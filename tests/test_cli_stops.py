@@ -121,3 +121,23 @@ def test_a_start_from_that_cannot_be_used_is_exit_2(tmp_path, capsys, source, sa
     assert "[protocol] start_from" in err and says in err, err
     assert "Traceback" not in out + err
     assert not (case / "results" / "history.csv").exists()
+
+
+@pytest.mark.parametrize("command, says", [
+    (["sweep", "any.toml"], "run the same sweep again: finished variants are skipped, "
+                            "interrupted ones resume"),
+    (["kirchhoff", "any"], "continue with --resume"),
+])
+def test_an_interrupt_says_how_to_continue(monkeypatch, capsys, command, says):
+    """Ctrl-C (or kill) is exit status 130 with one line; a sweep has no --resume flag
+    (running it again resumes), a stage has."""
+    import helixfem.cli as cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "cmd_sweep", interrupted)
+    monkeypatch.setattr(cli, "cmd_kirchhoff", interrupted)
+    assert main(command) == 130
+    err = capsys.readouterr().err
+    assert f"helixfem: interrupted; converged steps are saved ({says})" in err

@@ -213,6 +213,28 @@ def test_a_failing_variant_returns_its_error(tmp_path):
     assert marker_status(cdir, "x", ["kirchhoff"])[0] == "new"
 
 
+def test_an_interrupted_variant_is_reported_with_its_last_state(base_dir):
+    """sweep.csv's row of a variant whose solve saved states before the sweep was stopped
+    says so, and where it stopped; without a checkpoint, or with one of other physics,
+    the variant is 'not run'."""
+    from helixfem.sweep import sweep_rows
+
+    s = sweep_of(base_dir, '[vary]\n"protocol.z_over_L" = [0.8, 0.85, 0.9]\n')
+    stopped, fresh, other = s.variants
+    for v, marker_hash in ((stopped, stopped.hash), (other, "other physics")):
+        cdir = s.output / v.name
+        write(cdir / "sweep.json", json.dumps({"case_hash": marker_hash, "name": v.name,
+                                               "stages": ["mesh"]}))
+        write(cdir / "results" / "checkpoint.npz", "")
+        write(cdir / "results" / "history.csv",
+              "step,stage,n\n0,0,3.0\n6,1,2.5\n7,1,1.25\n")
+    rows = {r["variant"]: r for r in sweep_rows(s, {}, {})}
+    assert rows[stopped.name]["status"] == "interrupted"
+    assert rows[stopped.name]["error"] == ("solve stopped at state 7 (n = 1.25); the sweep "
+                                           "resumes it")
+    assert rows[fresh.name]["status"] == rows[other.name]["status"] == "not run"
+
+
 # ---------------------------------------------------------------------------- real sweeps
 
 # The biphasic model's own trajectory rows locate the boundary by bracketing on its tie
