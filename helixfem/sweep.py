@@ -238,18 +238,18 @@ def sweep_rows(sweep: Sweep, results: dict[str, dict], finished: dict[str, dict]
 
 def _interrupted_at(case_dir: Path, case_hash: str, stages) -> str:
     """'solve stopped at state K (n = …)' for a variant of these physics whose solve
-    saved a checkpoint and did not finish (a sweep stopped by Ctrl-C or kill), else ''."""
+    saved a checkpoint and did not finish (a sweep stopped by Ctrl-C or kill), else '':
+    the checkpoint's state, the one its resume starts from."""
+    from solver.output import read_checkpoint
+
     layout = CaseDir(Path(case_dir))
     status, _ = marker_status(layout.root, case_hash, stages)
     if status != "partial" or not layout.checkpoint.exists():
         return ""
     try:
-        with layout.history.open(encoding="utf-8", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        last = rows[-1]
-        return (f"solve stopped at state {int(float(last['step']))} "
-                f"(n = {float(last['n']):.5g})")
-    except (OSError, KeyError, IndexError, TypeError, ValueError):
+        ck = read_checkpoint(layout.checkpoint)
+        return f"solve stopped at state {int(ck['step'])} (n = {float(ck['n']):.5g})"
+    except (OSError, KeyError, TypeError, ValueError):  # unreadable: the resume says why
         return "solve stopped at its last saved state"
 
 

@@ -225,9 +225,9 @@ def test_an_interrupted_variant_is_reported_with_its_last_state(base_dir):
         cdir = s.output / v.name
         write(cdir / "sweep.json", json.dumps({"case_hash": marker_hash, "name": v.name,
                                                "stages": ["mesh"]}))
-        write(cdir / "results" / "checkpoint.npz", "")
-        write(cdir / "results" / "history.csv",
-              "step,stage,n\n0,0,3.0\n6,1,2.5\n7,1,1.25\n")
+        (cdir / "results").mkdir(parents=True)
+        np.savez(cdir / "results" / "checkpoint.npz", step=np.int64(7), n=1.25,
+                 x=np.zeros(12))
     rows = {r["variant"]: r for r in sweep_rows(s, {}, {})}
     assert rows[stopped.name]["status"] == "interrupted"
     assert rows[stopped.name]["error"] == ("solve stopped at state 7 (n = 1.25); the sweep "
