@@ -5,6 +5,7 @@ through ``helixfem phase-diagram``."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 import shutil
 import subprocess
@@ -231,10 +232,13 @@ SWEEPS = {
     # from n/n0 = 0.44 to 0.06, so it is mixed at 0.3 when z starts to rise
     "v.toml": 'stages = ["kirchhoff"]\n[set]\n' + ROD + '"trajectory.z_start" = 0.82\n'
               '"trajectory.z_end" = 0.99\n[vary]\n"trajectory.n_over_n0" = [0.3]\n',
-    # the same two horizontal trajectories in 3D FE, one on each worker (the ci solve:
-    # ~100 s alone on this machine at 0.82, ~150 s at 0.9, where its injection and its
-    # absorption are continuous)
+    # the same two horizontal trajectories in 3D FE, each starting from the suite's ci
+    # run (conftest.py's, at z/L = 0.82; [protocol] start_from, as the FE vertical sweep
+    # does): at 0.82 the variant takes all of that run's states, at 0.9 the stretch to
+    # 0.82, and solves the rest of its path, where its injection and its absorption are
+    # continuous (~150 s alone on this machine)
     "fe.toml": 'stages = ["mesh", "solve", "kirchhoff"]\n[set]\n' + ROD
+               + '"protocol.start_from" = "{ci_run}"\n'
                + '[vary]\n"protocol.z_over_L" = [0.82, 0.9]\n',
 }
 # Biphasic points against phase_diagram.csv: the table's row at the trajectory's own
@@ -247,13 +251,14 @@ BIPHASIC_TOL = 1e-4
 
 
 @pytest.fixture(scope="module")
-def phase_run(tmp_path_factory):
+def phase_run(tmp_path_factory, ci_run):
     from helixfem.sweep import run_sweep
 
     root = tmp_path_factory.mktemp("cases")
     shutil.copy(CASES / "ci" / "case.toml", write(root / "ci" / "case.toml", ""))
     files, said = [], []
     for name, body in SWEEPS.items():
+        body = body.replace("{ci_run}", ci_run[0].resolve().as_posix())
         f = write(root / "sweeps" / name, f'base = "../ci"\noutput = "runs/{name[:-5]}"\n'
                   + body)
         assert run_sweep(f, workers=2, say=said.append) == 0, said
@@ -280,7 +285,7 @@ def test_the_sweeps_ran_on_a_local_cluster(phase_run):
     assert (root / "sweeps" / "runs" / "h" / "plots" / "phase_diagram_horizontal.png").exists()
 
 
-def test_the_points_land_in_the_figures_table(phase_run):
+def test_the_points_land_in_the_figures_table(phase_run, ci_run):
     root, out, _, _ = phase_run
     table = {round(float(r["z_over_L"]), 6): r for r in read_csv(out / "phase_table.csv")}
     assert sorted(table) == [0.82, 0.9]
@@ -308,6 +313,16 @@ def test_the_points_land_in_the_figures_table(phase_run):
             float(row["n_over_n0_lower"]), abs=BIPHASIC_TOL)
     fe_rows = {round(float(x["protocol.z_over_L"]), 6): x
                for x in read_csv(runs / "fe" / "sweep.csv")}
+    # the FE variants started on the ci run's path: at 0.82 all of its states, at 0.9
+    # its stretch (the run's first stage), and solved the rest of their own
+    _, _, ci_history = ci_run
+    for z, whole in ((0.82, True), (0.9, False)):
+        solve = json.loads((runs / "fe" / f"z_over_L={z:g}" / "results" /
+                            "solve.json").read_text())
+        rows = solve["started_from"]["rows"]
+        assert (rows == len(ci_history["n"])) == whole
+        assert whole or (rows > 1 and set(ci_history["stage"][:rows]) == {0})
+        assert (solve["iterations"] == 0) == whole
     for z, r in table.items():
         # the FE points at both heights: the sweep's own summary of each FE variant, the
         # finite rod's order against the infinite one, as for the rod model
