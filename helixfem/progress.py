@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 from weakref import WeakSet
 
+import numpy as np
 from tqdm import tqdm
 
 #: percent done, bar, elapsed<left, rate (tqdm gives s/% when below 1 %/s), the values
@@ -74,14 +75,15 @@ class ProgressBar:
                         smoothing=0.0)
         self._tty = tty
 
-    def update(self, fraction: float, **values) -> None:
-        """Move to ``fraction`` of the work done, in [0, 1], showing ``values`` as
-        name=value (floats to 4 significant digits)."""
+    def update(self, fraction: float, text: str = "", **values) -> None:
+        """Move to ``fraction`` of the work done, in [0, 1], showing ``text`` and then
+        ``values`` as name=value (floats to 4 significant digits)."""
         bar = self._bar
         if bar.disable:
             return
-        bar.set_postfix_str("  ".join(f"{k}={_fmt(v)}" for k, v in values.items()),
-                            refresh=False)
+        shown = [text] if text else []
+        shown += [f"{k}={_fmt(v)}" for k, v in values.items()]
+        bar.set_postfix_str("  ".join(shown), refresh=False)
         bar.update(100.0 * _clip(fraction) - bar.n)
 
     def close(self) -> None:
@@ -92,6 +94,19 @@ class ProgressBar:
         if not self._tty and getattr(bar, "printed", None) != (bar.n, bar.postfix):
             bar.refresh()
         bar.close()
+
+
+def path_fraction(points, stage: int, arc: float) -> float:
+    """The fraction of a protocol's polyline path done at ``arc`` along leg ``stage``
+    (a stage past the last leg is on the last leg), in [0, 1]: ``points`` the path's
+    waypoints (k, 2) in the plane (n/|n0|, z/L) of the step sizes, ``arc`` the distance
+    from the leg's start in that plane."""
+    legs = np.hypot(*np.diff(np.asarray(points, dtype=float), axis=0).T)
+    total = float(legs.sum())
+    if total <= 0:
+        return 1.0
+    stage = min(max(int(stage), 0), len(legs) - 1)
+    return _clip((float(legs[:stage].sum()) + float(arc)) / total)
 
 
 def write_line(message: str, file=None) -> None:

@@ -37,7 +37,7 @@ from helixfem.casedir import (
     write_mesh_files,
 )
 from helixfem.descent_file import DescentFile
-from helixfem.progress import ProgressBar
+from helixfem.progress import ProgressBar, path_fraction
 from helixfem.provenance import record_stage
 from helixfem.resume import ResumeFrom, check_resume
 from helixfem.solve_json import (
@@ -429,17 +429,13 @@ class PathProgress:
 
     def __init__(self, case: Case, waypoints, start: StepRecord | None,
                  enabled: bool = True, stream=None):
-        pts = np.asarray(waypoints, dtype=float) / [abs(case.geometry.coils),
-                                                    case.geometry.length]
-        self.seg_len = np.hypot(*np.diff(pts, axis=0).T)
-        self.done_before = np.concatenate([[0.0], np.cumsum(self.seg_len)[:-1]])
-        self.total = float(self.seg_len.sum())
+        self.points = np.asarray(waypoints, dtype=float) / [abs(case.geometry.coils),
+                                                            case.geometry.length]
         self.last = (0.0, 0) if start is None else (self.fraction(start), start.step)
         self.bar = ProgressBar("solve", stream=stream, initial=self.last[0], enabled=enabled)
 
     def fraction(self, record: StepRecord) -> float:
-        stage = min(record.stage, len(self.seg_len) - 1)
-        return (self.done_before[stage] + record.arc) / self.total if self.total > 0 else 1.0
+        return path_fraction(self.points, record.stage, record.arc)
 
     def step(self, record: StepRecord) -> None:
         """The follower's ``progress``: a state reached (converged, not yet checked)."""

@@ -39,6 +39,7 @@ from pathlib import Path
 from casemodel.case import CaseError
 from casemodel.layout import CaseDir
 from helixfem.lock import case_lock
+from helixfem.sweep_progress import SweepProgress
 from helixfem.sweep_spec import STAGES, TRAJECTORY_KEYS, Sweep, Variant, load_sweep
 from helixfem.sweep_task import adopt_marker, marker_status, run_variant, write_case_toml
 
@@ -165,35 +166,49 @@ def _dask_client(scheduler: str | None, workers: int, say: Say):
             cluster.close()
 
 
-def _run_tasks(client, tasks: list[dict], say: Say, results: dict[str, dict]) -> None:
-    """Submit one task per variant and collect the results into ``results`` as they finish
-    (any order); on an interrupt the unfinished tasks are cancelled."""
-    from distributed import as_completed
+#: seconds between two looks at the variants' futures (and redraws of the bar)
+POLL = 0.5
 
+
+def _run_tasks(client, tasks: list[dict], say: Say, results: dict[str, dict],
+               progress: SweepProgress) -> None:
+    """Submit one task per variant and collect the results into ``results`` as they finish
+    (any order), with ``progress`` redrawn meanwhile; on an interrupt the unfinished tasks
+    are cancelled."""
     futures = {}
     token = uuid.uuid4().hex[:8]  # keys unique per run: a shared scheduler never mixes runs
     for t in tasks:
         fut = client.submit(run_variant, t, key=f"helixfem-sweep-{t['name']}-{token}",
                             pure=False, retries=0)
         futures[fut] = t["name"]
+    pending = dict(futures)
     try:
-        for k, fut in enumerate(as_completed(list(futures)), start=1):
-            name = futures[fut]
-            try:
-                res = fut.result()
-            except Exception as exc:  # the worker itself died (killed, segfault, ...)
-                res = {"name": name, "ok": False, "error": f"{type(exc).__name__}: {exc}",
-                       "stages": [], "seconds": {}, "summary": {}}
-            results[name] = res
-            took = sum(res.get("seconds", {}).values())
-            if res["ok"]:
-                say(f"sweep: [{k}/{len(tasks)}] {name}: done ({took:.1f} s)")
-            else:
-                say(f"sweep: [{k}/{len(tasks)}] {name}: FAILED after {took:.1f} s: "
-                    f"{res['error']}")
+        while pending:
+            ready = [fut for fut in pending if fut.done()]
+            for fut in ready:
+                name = pending.pop(fut)
+                try:
+                    res = fut.result()
+                except Exception as exc:  # the worker itself died (killed, segfault, ...)
+                    res = {"name": name, "ok": False,
+                           "error": f"{type(exc).__name__}: {exc}", "stages": [],
+                           "seconds": {}, "summary": {}}
+                results[name] = res
+                took = sum(res.get("seconds", {}).values())
+                k = len(results)
+                if res["ok"]:
+                    say(f"sweep: [{k}/{len(tasks)}] {name}: done ({took:.1f} s)")
+                else:
+                    say(f"sweep: [{k}/{len(tasks)}] {name}: FAILED after {took:.1f} s: "
+                        f"{res['error']}")
+            progress.update(set(results))
+            if pending and not ready:
+                time.sleep(POLL)
     except KeyboardInterrupt:
         client.cancel(list(futures))
         raise
+    finally:
+        progress.close()
 
 
 # ---------------------------------------------------------------------------- gather
@@ -354,10 +369,11 @@ def write_sweep_outputs(sweep: Sweep, rows: list[dict], say: Say = print) -> lis
 
 
 def run_sweep(sweep_file, scheduler: str | None = None, workers: int = 2,
-              say: Say = print) -> int:
+              say: Say = print, progress_stream=None) -> int:
     """Run a sweep file (the ``helixfem sweep`` subcommand). Returns the exit code: 0 when
     every variant succeeded (or was already finished), 1 when any failed. Bad input in the
-    sweep file raises CaseError before anything runs."""
+    sweep file raises CaseError before anything runs. The sweep's progress bar
+    (helixfem.sweep_progress) goes to ``progress_stream``, stderr by default."""
     t0 = time.monotonic()
     if not scheduler and (isinstance(workers, bool) or not isinstance(workers, int)
                           or workers < 1):
@@ -369,11 +385,11 @@ def run_sweep(sweep_file, scheduler: str | None = None, workers: int = 2,
         raise CaseError(f"{sweep.file}: output '{sweep.output}': cannot be created: "
                         f"{exc.strerror}") from None
     with case_lock(sweep.output, "sweep"):
-        return _run_locked(sweep, scheduler, workers, say, t0)
+        return _run_locked(sweep, scheduler, workers, say, t0, progress_stream)
 
 
 def _run_locked(sweep: Sweep, scheduler: str | None, workers: int, say: Say,
-                t0: float) -> int:
+                t0: float, progress_stream) -> int:
     say(f"sweep: {sweep.file}: {len(sweep.variants)} variants ({sweep.mode} of "
         f"{', '.join(sweep.keys)}), stages {', '.join(sweep.stages)}, in {sweep.output}")
     tasks, finished = plan_sweep(sweep, say)
@@ -381,9 +397,11 @@ def _run_locked(sweep: Sweep, scheduler: str | None, workers: int, say: Say,
         say(f"sweep: {len(finished)} variant(s) already finished, skipped")
     results: dict[str, dict] = {}
     if tasks:
+        progress = SweepProgress(tasks, {v.name: v.case for v in sweep.variants},
+                                 stream=progress_stream)
         try:
             with _dask_client(scheduler, workers, say) as client:
-                _run_tasks(client, tasks, say, results)
+                _run_tasks(client, tasks, say, results, progress)
         except KeyboardInterrupt:
             # What finished is gathered all the same; the rest is 'interrupted' (a solve
             # that saved states: it resumes) or 'not run', and runs when the sweep is

@@ -3,6 +3,7 @@ the ci case on a dask LocalCluster with 2 workers."""
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import shutil
@@ -256,7 +257,9 @@ def ci_sweep(tmp_path_factory):
     sweep_file = root / "sweeps" / "ci.toml"
     shutil.copy(CASES / "sweeps" / "ci.toml", write(sweep_file, ""))
     said: list[str] = []
-    code = run_sweep(sweep_file, workers=2, say=said.append)
+    bar = io.StringIO()
+    code = run_sweep(sweep_file, workers=2, say=said.append, progress_stream=bar)
+    said.append(bar.getvalue())  # the sweep's progress bar, as a log gets it, last
     return sweep_file, code, said
 
 
@@ -271,6 +274,10 @@ def test_ci_sweep_on_a_local_cluster(ci_sweep):
     sweep_file, code, said = ci_sweep
     assert code == 0, said
     assert any("LocalCluster with 2 worker" in s for s in said)
+    # the sweep's bar (helixfem.sweep_progress): from nothing done to all three variants
+    bar = said[-1].splitlines()
+    assert bar[0].startswith("sweep   0.0%")
+    assert bar[-1].startswith("sweep 100.0%") and bar[-1].endswith("3/3 done")
     sweep = load_sweep(sweep_file)
     assert len(sweep.variants) == 3
     rows = read_rows(sweep.output / "sweep.csv")
