@@ -167,7 +167,7 @@ def _dask_client(scheduler: str | None, workers: int, say: Say):
 
 
 #: seconds between two looks at the variants' futures (and redraws of the bar)
-POLL = 0.5
+POLL = 1.0
 
 
 def _run_tasks(client, tasks: list[dict], say: Say, results: dict[str, dict],

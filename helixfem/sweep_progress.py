@@ -23,30 +23,53 @@ import numpy as np
 
 from helixfem.progress import ProgressBar, path_fraction
 
-__all__ = ["SweepProgress", "history_fraction"]
+__all__ = ["SweepProgress", "history_fraction", "last_row"]
 
 #: seconds between two reads of the running variants' history.csv files
 READ_EVERY = 5.0
 
 
+def last_row(history_csv: Path, tail: int = 16384) -> dict | None:
+    """The last complete row of a CSV file, {column: text}, read from its first line and
+    its last ``tail`` bytes (a history.csv grows to hundreds of rows, and the bar reads
+    it every few seconds); None when there is no such file or no complete row."""
+    import csv
+    import io
+
+    try:
+        with open(history_csv, "rb") as fh:
+            header = fh.readline()
+            size = fh.seek(0, io.SEEK_END)
+            start = fh.seek(max(len(header), size - tail))
+            end = fh.read()
+    except OSError:
+        return None
+    lines = end.decode("utf-8", errors="replace").split("\n")[:-1]  # the last is torn or ""
+    if start > len(header):
+        lines = lines[1:]  # the tail may begin inside a row
+    names = next(csv.reader([header.decode("utf-8", errors="replace")]), [])
+    for line in reversed(lines):
+        cells = next(csv.reader([line]), [])
+        if names and len(cells) == len(names):
+            return dict(zip(names, cells, strict=True))
+    return None
+
+
 def history_fraction(case, history_csv: Path) -> float:
     """The fraction of ``case``'s protocol path (0 … 1) that the last state of its solve's
     ``history_csv`` has reached; 0 when there is no such file or no state in it."""
-    from postprocess.tables import read_table
     from solver.path_controls import waypoints_from_case
 
+    row = last_row(history_csv)
     try:
-        h = read_table(history_csv)
-    except (OSError, ValueError):
-        return 0.0
-    if not h or "n" not in h or len(h["n"]) == 0:
+        stage, n, z = int(float(row["stage"])), float(row["n"]), float(row["z"])
+    except (TypeError, KeyError, ValueError):
         return 0.0
     scale = np.array([abs(case.geometry.coils), case.geometry.length])
     points = np.asarray(waypoints_from_case(case), dtype=float) / scale
-    stage = int(h["stage"][-1]) if "stage" in h and math.isfinite(h["stage"][-1]) else 0
-    state = np.array([h["n"][-1], h["z"][-1]], dtype=float) / scale
-    leg_start = points[min(stage, len(points) - 1)]
-    return path_fraction(points, stage, float(np.linalg.norm(state - leg_start)))
+    leg_start = points[min(max(stage, 0), len(points) - 1)]
+    return path_fraction(points, stage, float(np.linalg.norm(np.array([n, z]) / scale
+                                                              - leg_start)))
 
 
 class SweepProgress:

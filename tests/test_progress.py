@@ -148,3 +148,19 @@ def test_the_sweeps_bar_shows_the_share_done_and_each_running_variant(tmp_path):
     assert f"{100 * (a0 + b + 1) / 3:5.1f}%" in lines[2] and "1/3 done" in lines[2]
     assert f"{100 * (2 + b) / 3:5.1f}%" in lines[3]
     assert lines[3].endswith(f"2/3 done  b {100 * b:.1f}%")
+
+
+def test_the_last_row_is_read_from_the_files_tail(tmp_path):
+    from helixfem.sweep_progress import last_row
+
+    path = tmp_path / "history.csv"
+    assert last_row(path) is None
+    path.write_text("step,n\n", encoding="utf-8")
+    assert last_row(path) is None  # a header alone
+    path.write_text("step,n\n" + "".join(f"{k},{k / 7!r}\n" for k in range(2000)) + "2000,1",
+                    encoding="utf-8")
+    assert last_row(path) == {"step": "1999", "n": repr(1999 / 7)}  # the torn line skipped
+    # a tail that begins inside a row, of which only one complete row is left: nothing
+    # partial is read as a row
+    assert last_row(path, tail=40) == {"step": "1999", "n": repr(1999 / 7)}
+    assert last_row(path, tail=12) is None
