@@ -32,9 +32,10 @@ from helixfem import stages as _stages
 from helixfem.casedir import WriteError, ensure_dir
 from helixfem.lock import LockError, case_lock
 from helixfem.results import Result, open_results
+from helixfem.sweep_results import SweepResult, open_sweep
 
 __all__ = ["STAGES", "LockError", "SolveError", "WriteError", "kirchhoff", "mesh", "post",
-           "run", "solve"]
+           "run", "run_sweep", "solve"]
 
 #: the stages of a run, in their order
 STAGES = ("mesh", "solve", "kirchhoff", "post")
@@ -255,6 +256,47 @@ def run(case: Case | str | Path, directory: str | Path, *, stages: Iterable[str]
         if "post" in wanted:
             post(cdir.root)
     return open_results(cdir.root)
+
+
+def run_sweep(sweep_file: str | Path, *, workers: int = 2, scheduler: str | None = None,
+              progress: bool = True) -> SweepResult:
+    """Run a sweep file's variants, each in its own case directory, on a dask cluster
+    (``helixfem sweep``): the finished variants are skipped, the interrupted ones resume.
+
+    Parameters
+    ----------
+    sweep_file : str or pathlib.Path
+        The sweep file: a base case, the keys to vary, the stages to run
+        (docs/case-file.md).
+    workers : int
+        Worker processes of the LocalCluster started for the sweep.
+    scheduler : str, optional
+        The address of a running dask scheduler to use instead (``workers`` is then
+        ignored).
+    progress : bool
+        Show the sweep's progress bar on stderr (the share done, the time left, each
+        running variant's place on its path).
+
+    Returns
+    -------
+    SweepResult
+        sweep.csv's table and the variants' results. A variant that failed is a row
+        with status 'failed' and its error, not an exception: the others still ran.
+
+    Raises
+    ------
+    CaseError
+        Bad input in the sweep file or ``workers``; its output folder in use by another
+        sweep (LockError).
+    KeyboardInterrupt
+        Interrupted: the variants not finished are 'interrupted' (their solves resume
+        when the sweep is run again) or 'not run' in sweep.csv.
+    """
+    from helixfem.sweep import run_sweep as _run
+
+    _run(sweep_file, scheduler=scheduler, workers=workers, say=_log.info,
+         progress=progress)
+    return open_sweep(sweep_file)
 
 
 def _check_resume_first(cdir: CaseDir, case: Case) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 from casemodel.case import Case, CaseError, load_case
 from casemodel.layout import CaseDir
 
-__all__ = ["Result", "open_results"]
+__all__ = ["Result", "open_results", "read_result_table"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -143,3 +143,9 @@ def _read(path: Path, reader):
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise CaseError(f"'{path}' cannot be read ({unreadable(exc)}): restore it, or run "
                         "the stage that writes it again") from None
+
+
+def read_result_table(path: str | Path) -> dict[str, np.ndarray] | None:
+    """A CSV table a stage or a sweep wrote, as columns (postprocess.tables.read_table);
+    None when there is no such file; CaseError naming a file that cannot be read."""
+    return _read(Path(path), _table)

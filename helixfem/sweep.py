@@ -369,11 +369,12 @@ def write_sweep_outputs(sweep: Sweep, rows: list[dict], say: Say = print) -> lis
 
 
 def run_sweep(sweep_file, scheduler: str | None = None, workers: int = 2,
-              say: Say = print, progress_stream=None) -> int:
+              say: Say = print, progress: bool = True, progress_stream=None) -> int:
     """Run a sweep file (the ``helixfem sweep`` subcommand). Returns the exit code: 0 when
     every variant succeeded (or was already finished), 1 when any failed. Bad input in the
     sweep file raises CaseError before anything runs. The sweep's progress bar
-    (helixfem.sweep_progress) goes to ``progress_stream``, stderr by default."""
+    (helixfem.sweep_progress; ``progress`` False: none) goes to ``progress_stream``,
+    stderr by default."""
     t0 = time.monotonic()
     if not scheduler and (isinstance(workers, bool) or not isinstance(workers, int)
                           or workers < 1):
@@ -385,11 +386,12 @@ def run_sweep(sweep_file, scheduler: str | None = None, workers: int = 2,
         raise CaseError(f"{sweep.file}: output '{sweep.output}': cannot be created: "
                         f"{exc.strerror}") from None
     with case_lock(sweep.output, "sweep"):
-        return _run_locked(sweep, scheduler, workers, say, t0, progress_stream)
+        return _run_locked(sweep, scheduler, workers, say, t0,
+                           {"stream": progress_stream, "enabled": progress})
 
 
 def _run_locked(sweep: Sweep, scheduler: str | None, workers: int, say: Say,
-                t0: float, progress_stream) -> int:
+                t0: float, bar: dict) -> int:
     say(f"sweep: {sweep.file}: {len(sweep.variants)} variants ({sweep.mode} of "
         f"{', '.join(sweep.keys)}), stages {', '.join(sweep.stages)}, in {sweep.output}")
     tasks, finished = plan_sweep(sweep, say)
@@ -397,8 +399,7 @@ def _run_locked(sweep: Sweep, scheduler: str | None, workers: int, say: Say,
         say(f"sweep: {len(finished)} variant(s) already finished, skipped")
     results: dict[str, dict] = {}
     if tasks:
-        progress = SweepProgress(tasks, {v.name: v.case for v in sweep.variants},
-                                 stream=progress_stream)
+        progress = SweepProgress(tasks, {v.name: v.case for v in sweep.variants}, **bar)
         try:
             with _dask_client(scheduler, workers, say) as client:
                 _run_tasks(client, tasks, say, results, progress)

@@ -316,6 +316,38 @@ def test_a_second_run_skips_finished_variants(ci_sweep):
     assert {r["status"] for r in read_rows(sweep.output / "sweep.csv")} == {"skipped"}
 
 
+def test_the_api_reads_the_sweep_back_and_runs_it_again(ci_sweep):
+    """helixfem.open_sweep: sweep.csv as columns in the sweep's order, and each variant's
+    results; helixfem.run_sweep of the finished sweep skips every variant and returns
+    the same table."""
+    import helixfem
+
+    sweep_file, _, _ = ci_sweep
+    sweep = helixfem.open_sweep(sweep_file)
+    spec = load_sweep(sweep_file)
+    assert sweep.variants == tuple(v.name for v in spec.variants)
+    assert sweep.directory == spec.output
+    assert list(sweep.table["variant"]) == list(sweep.variants)
+    # 'skipped': test_a_second_run_skips_finished_variants, above, ran the sweep again
+    # (run alone, this test sees the first run's 'ok'); the tests below edit the sweep
+    assert set(sweep.table["status"]) in ({"ok"}, {"skipped"})
+    assert len(sweep.table["status"]) == 3
+    rows = read_rows(spec.output / "sweep.csv")
+    for k, r in enumerate(rows):
+        assert sweep.table["biphasic_z_vanish_over_L"][k] == float(r["biphasic_z_vanish_over_L"])
+        assert sweep.table["trajectory.n_over_n0"][k] == float(r["trajectory.n_over_n0"])
+    first = sweep.variant(sweep.variants[0])
+    assert first.directory == spec.output / sweep.variants[0] and first.biphasic is not None
+    assert first.history is None  # the kirchhoff stage alone: no FE solve
+    with pytest.raises(KeyError, match="is not a variant"):
+        sweep.variant("n_over_n0=9")
+    assert "3 variants" in repr(sweep) and f"3 {sweep.table['status'][0]}" in repr(sweep)
+    again = helixfem.run_sweep(sweep_file, progress=False)
+    assert list(again.table["status"]) == ["skipped"] * 3
+    assert np.array_equal(again.table["biphasic_z_vanish_over_L"],
+                          sweep.table["biphasic_z_vanish_over_L"])
+
+
 def test_an_existing_scheduler_and_a_failing_variant(ci_sweep):
     """--scheduler ADDRESS goes through the same code; one variant failing (its results/ is
     a file, so no stage can write) is reported by name and does not stop the others."""
@@ -422,3 +454,16 @@ def load_case_of(cdir):
     from casemodel.case import load_case
 
     return load_case(cdir)
+
+
+def test_a_sweep_not_run_reads_as_not_run(tmp_path):
+    import helixfem
+
+    shutil.copy(CASES / "ci" / "case.toml", write(tmp_path / "ci" / "case.toml", ""))
+    f = write(tmp_path / "sweeps" / "s.toml", 'base = "../ci"\noutput = "out"\n'
+              'stages = ["kirchhoff"]\n[vary]\n"geometry.coils" = [3, 4]\n')
+    sweep = helixfem.open_sweep(f)
+    assert sweep.table is None and sweep.variants == ("coils=3", "coils=4")
+    assert "not run" in repr(sweep)
+    with pytest.raises(helixfem.CaseError):
+        sweep.variant("coils=3")  # no case directory yet
