@@ -98,9 +98,19 @@ def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
         proc = subprocess.Popen(solve_cmd(case, *flags), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + 300
-        while rows(case) < target and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.005)
-        time.sleep(rng.uniform(0.0, 0.3))  # land anywhere inside the next step
+        seen, seen_at, step_time = rows(case), None, 0.0
+        while (now_rows := rows(case)) < target and proc.poll() is None \
+                and time.monotonic() < deadline:
+            if now_rows > seen:  # a step written: the time since the one before is a step's
+                now = time.monotonic()
+                if seen_at is not None:
+                    step_time = (now - seen_at) / (now_rows - seen)
+                seen, seen_at = now_rows, now
+            time.sleep(0.002)
+        # Land anywhere inside the next step: a random fraction of the last step's time.
+        # (A fixed range of delays let a fast machine finish the run first: steps of a
+        # few ms, and a delay of up to 0.3 s ran the process to its end before the kill.)
+        time.sleep(rng.uniform(0.0, 0.9) * step_time)
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
             kills += 1
