@@ -5,7 +5,9 @@ variant's sweep.log. The sweep's bar shows the whole: the share of its work done
 time left at the average rate since the sweep started, the variants finished, and how
 far along its path each running solve is. That last figure is read from the variant's
 results/history.csv, which its solve writes state by state (a torn last line is
-skipped), so nothing has to pass from the workers to the client but their files.
+skipped), so nothing has to pass from the workers to the client but their files. (On a
+cluster whose workers write where the client cannot read, the bar counts the finished
+variants only.)
 
 The work of a variant counts 1: the fraction of its protocol's path its solve has
 reached (the solve's own bar's measure, :func:`helixfem.progress.path_fraction`), and 1
@@ -81,7 +83,7 @@ class SweepProgress:
 
     def __init__(self, tasks: list[dict], cases: dict, stream=None, every: float = 60.0,
                  enabled: bool = True, clock=time.monotonic):
-        self._tasks = [t for t in tasks]
+        self._tasks = list(tasks)
         self._cases = cases
         self._clock = clock
         self._read_at = -math.inf

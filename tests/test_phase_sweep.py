@@ -236,7 +236,7 @@ SWEEPS = {
     # run (conftest.py's, at z/L = 0.82; [protocol] start_from, as the FE vertical sweep
     # does): at 0.82 the variant takes all of that run's states, at 0.9 the stretch to
     # 0.82, and solves the rest of its path, where its injection and its absorption are
-    # continuous (~150 s alone on this machine)
+    # continuous (this fixture took 126 s and 295 s in two clean-clone runs of .ci/run)
     "fe.toml": 'stages = ["mesh", "solve", "kirchhoff"]\n[set]\n' + ROD
                + '"protocol.start_from" = "{ci_run}"\n'
                + '[vary]\n"protocol.z_over_L" = [0.82, 0.9]\n',

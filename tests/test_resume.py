@@ -108,8 +108,8 @@ def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
                 seen, seen_at = now_rows, now
             time.sleep(0.002)
         # Land anywhere inside the next step: a random fraction of the last step's time.
-        # (A fixed range of delays let a fast machine finish the run first: steps of a
-        # few ms, and a delay of up to 0.3 s ran the process to its end before the kill.)
+        # (A fixed delay of up to 0.3 s let a quiet machine finish the run before the kill:
+        # a clean-clone .ci/run got 2 kills of the 3 required.)
         time.sleep(rng.uniform(0.0, 0.9) * step_time)
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
